@@ -1,0 +1,46 @@
+# GenMOS: `make demo` and `make test` work on a fresh machine (they set up .venv first).
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: setup sysdeps test demo bench proto lint clean
+
+# open3d's wheel links libusb-1.0; install it when the loader cannot find it.
+sysdeps:
+	@if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then \
+		echo "installing system package libusb-1.0-0 (needed by open3d)"; \
+		SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+		$$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libusb-1.0-0 >/dev/null; \
+	fi
+
+$(STAMP): pyproject.toml
+	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) on PATH"; exit 1; }
+	@[ -x $(PY) ] || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	@touch $(STAMP)
+
+setup: sysdeps $(STAMP)
+
+test: setup
+	$(PY) -m pytest -q
+
+demo: setup
+	$(PY) -m genmos.cli demo
+
+bench: setup
+	$(PY) -m genmos.cli bench octree --json
+	$(PY) -m genmos.cli bench planner --json
+	$(PY) -m genmos.cli bench server --json
+	$(PY) -m genmos.cli bench thesis --trials 20
+
+# Regenerate genmos/proto/ from protos/ (the generated code is committed).
+proto: setup
+	$(PY) scripts/gen_proto.py
+
+lint: setup
+	$(VENV)/bin/ruff check genmos tests
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

@@ -123,6 +123,9 @@ class DetectorConfig(_Strict):
     beta: float | None = Field(None, ge=0, description="Pr(free | object in voxel, visible), unnormalized")
     true_positive: float | None = Field(None, ge=0, le=1, description="detection rate of a visible target")
     false_positive: float | None = Field(None, ge=0, lt=1, description="rate of spurious detections")
+    occlusion: bool = Field(
+        True, description="occupied voxels block the view; false = all of the frustum is seen (thesis sim setting)"
+    )
 
     @model_validator(mode="after")
     def _check(self) -> "DetectorConfig":

@@ -1,0 +1,152 @@
+"""``genmos bench planner``: POUCT simulations per second, plan time and view-graph time.
+
+Per scene and prior: ``sims_per_s`` at planning_time = 1 s, ``plan_ms`` at
+num_sims = 200, ``graph_ms`` (sample a view graph), ``vis_ms`` (the per-node
+visibility cache of one graph: six octree-camera ray casts per node),
+``max_depth_reached`` (deepest tree node after the 1 s plan). Scenes: the
+two-tables cloud built here (3.2 x 3.2 x 2.4 m at 0.1 m, octree 32, two
+targets, 10 nodes) with uniform and occupancy priors, and the lab121 lidar map
+from ``../shared/data/lab121`` when present.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+_LAB121 = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "lab121"
+
+# (min, max) boxes of the two-tables scene, world m; region centred at (0, 0, 1.2)
+TWO_TABLES_BOXES = [
+    ((-1.6, -1.6, 0.0), (1.6, 1.6, 0.05)),  # floor
+    ((-1.2, -1.2, 0.65), (-0.4, -0.3, 0.75)),  # table 1 top
+    ((-1.2, -1.2, 0.0), (-1.1, -1.1, 0.65)),  # table 1 leg
+    ((-0.5, -0.4, 0.0), (-0.4, -0.3, 0.65)),  # table 1 leg
+    ((0.4, 0.3, 0.65), (1.2, 1.2, 0.75)),  # table 2 top
+    ((1.1, 1.1, 0.0), (1.2, 1.2, 0.65)),  # table 2 leg
+    ((0.4, 0.3, 0.0), (0.5, 0.4, 0.65)),  # table 2 leg
+    ((-0.05, -1.6, 0.0), (0.05, 0.2, 1.4)),  # separating board
+    ((-1.6, 0.6, 0.0), (-1.3, 1.5, 1.8)),  # shelf frame
+]
+
+
+def box_cloud(boxes, spacing: float = 0.05) -> np.ndarray:
+    """float32 (N, 3) points filling axis-aligned (min, max) boxes on a ``spacing`` lattice."""
+    pts = []
+    for lo, hi in boxes:
+        axes = [np.arange(a, b + 1e-9, spacing) if b - a > spacing else np.array([(a + b) / 2]) for a, b in zip(lo, hi)]
+        g = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        pts.append(g)
+    return np.concatenate(pts).astype(np.float32)
+
+
+def two_tables_config(prior: str, planner: dict | None = None) -> dict:
+    objects = [{"id": "cup", "size": 0.12}, {"id": "book", "size": [0.14, 0.08, 0.1]}]
+    if prior == "uniform":
+        for o in objects:
+            o["prior"] = {"type": "uniform"}
+    return {
+        "search_region": {"octree_size": 32, "res": 0.1, "region_size": [3.2, 3.2, 2.4], "center": [0.0, 0.0, 1.2]},
+        "objects": objects,
+        "view_graph": {"num_nodes": 10, "sep": 0.4},
+        "planner": planner or {},
+        "seed": 1,
+    }
+
+
+def _lab121_config() -> tuple[dict, np.ndarray, np.ndarray] | str:
+    import yaml
+
+    scene_path = _LAB121 / "scene.yaml"
+    if not scene_path.exists():
+        return f"lab121 data not found at {_LAB121.resolve()}"
+    scene = yaml.safe_load(scene_path.read_text())
+    cloud = np.load(_LAB121 / scene.get("environment_cloud", "points.npy")).astype(np.float32)
+    reg = scene["region"]
+    cfg = {
+        "search_region": {"octree_size": 32, "res": 0.1, "region_size": list(reg["size"]), "center": list(reg["center"])},
+        "objects": [{"id": o["id"], "size": o["size"]} for o in scene["objects"]],
+        "view_graph": {"num_nodes": 10, "sep": 0.4},
+        "seed": 1,
+    }
+    start = scene["robot"]["start"]
+    yaw = np.radians(start.get("yaw_deg", 0.0))
+    pose = np.array([*start["position"], 0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)])
+    return cfg, cloud, pose
+
+
+def measure(cfg_dict: dict, cloud: np.ndarray, pose7: np.ndarray, repeats: int = 5) -> dict:
+    """Timings of one scene/prior (see the module doc)."""
+    from genmos.config import PlannerConfig, load_agent_config
+    from genmos.planner.agent import SearchAgent
+    from genmos.planner.view_graph import node_visibility, sample_view_graph
+
+    agent = SearchAgent(load_agent_config(cfg_dict), cloud, pose7)
+    # view graph sampling alone (visibility excluded), best of repeats after one warm-up
+    beliefs = agent.planning_beliefs(unfound_only=True)
+    graph_t = []
+    for _ in range(repeats + 1):
+        t = time.perf_counter()
+        g = sample_view_graph(agent.region, agent.occupancy, beliefs, pose7[:3], agent.config.view_graph,
+                              agent._reach_m(), np.random.default_rng(0))
+        graph_t.append(time.perf_counter() - t)
+    t = time.perf_counter()
+    for p in g.positions_world:
+        node_visibility(agent.region, agent.occupancy, p, agent._reach_m())
+    vis_s = time.perf_counter() - t
+    agent.set_planner(PlannerConfig(type="pouct", planning_time=1.0))
+    agent.prepare_planning()
+    agent.planner.plan(agent)  # warm-up (view and observation caches)
+    agent.planner.reset()
+    agent.planner.plan(agent)
+    st = agent.planner.last_stats
+    sims_per_s = st["num_sims"] / st["planning_time_s"]
+    depth = st["max_depth"]
+    agent.set_planner(PlannerConfig(type="pouct", num_sims=200))
+    agent.prepare_planning()
+    plan_t = []
+    for _ in range(repeats):
+        agent.planner.reset()
+        t = time.perf_counter()
+        agent.plan()
+        plan_t.append(time.perf_counter() - t)
+    return {
+        "sims_per_s": round(sims_per_s, 1),
+        "plan_ms": round(1000 * float(np.median(plan_t)), 2),
+        "graph_ms": round(1000 * float(min(graph_t[1:])), 2),
+        "vis_ms": round(1000 * vis_s, 2),
+        "max_depth_reached": int(depth),
+        "num_nodes": int(g.num_nodes),
+    }
+
+
+def two_tables_start() -> np.ndarray:
+    return np.array([0.8, -0.8, 1.2, 0.0, 0.0, np.sin(3 * np.pi / 8), np.cos(3 * np.pi / 8)])
+
+
+def run_all() -> dict:
+    out: dict = {"two-tables": {}}
+    cloud = box_cloud(TWO_TABLES_BOXES)
+    for prior in ("occupancy", "uniform"):
+        out["two-tables"][prior] = measure(two_tables_config(prior), cloud, two_tables_start())
+    lab = _lab121_config()
+    if isinstance(lab, str):
+        out["lab121"] = {"skipped": lab}
+    else:
+        cfg, cloud, pose = lab
+        out["lab121"] = {"occupancy": measure(cfg, cloud, pose)}
+    return out
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print one JSON object (default: indented JSON)")
+
+
+def run(args: argparse.Namespace) -> int:
+    res = run_all()
+    print(json.dumps(res) if args.json else json.dumps(res, indent=2))
+    return 0

@@ -1,0 +1,628 @@
+"""SearchAgent: everything one robot's 3D multi-object search needs (docs/architecture.md).
+
+The agent owns the search region, the occupancy octree, one OctreeBelief per
+target, the detection models (camera + alpha/beta per object), the view
+graph, the reward parameters, a numpy Generator seeded from ``config.seed``
+and the planner. It updates the beliefs (the planner only reads them). Every
+public method validates its input before it changes anything and raises the
+typed errors of ``genmos.errors``.
+
+Executed Move orientation: of 50 candidate directions (toward the 24
+level-``score_level`` nodes holding the most belief visible from the node,
+plus the 26 axis/diagonal directions), the one whose frustum (the first
+unfound target's camera, level, cached node visibility for occlusion) holds
+the most belief of the unfound targets; when the node sees no belief mass,
+toward the highest-probability coarse node of any unfound target. The
+camera is kept level (no roll).
+
+View graph resampling (before planning): when the robot is not at a node
+(within max(res, sep / 2)),
+when a node became occupied, or when the belief of the unfound targets in
+cells some node sees falls below ``resample_threshold`` times its value right
+after the graph was sampled (relative, so mass that no position can see does
+not force a resample at every step; a graph seeing < 2% is always resampled).
+
+Executed Find: names every unfound target with at least half of its belief
+inside the current visible frustum (at least the one with the most mass
+there), with its most probable visible cell as the location.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from genmos.config import AgentConfig, PlannerConfig
+from genmos.errors import (
+    InvalidInputError,
+    InvalidPointCloudError,
+    InvalidPoseError,
+    PlannerNotSetError,
+    SearchFinishedError,
+    UnknownObjectError,
+)
+from genmos.octree.camera import FrustumCamera
+from genmos.octree.observation import Detection, apply_observation, build_observations
+from genmos.octree.occupancy import OccupancyOctree
+from genmos.octree.priors import make_belief
+from genmos.octree.region import SearchRegion
+from genmos.planner.planners import make_planner
+from genmos.planner.pomdp import (
+    CameraModel,
+    MosAction,
+    SearchProblem,
+    View,
+    detection_probability,
+)
+from genmos.planner.view_graph import ViewGraph, node_visibility, sample_view_graph
+
+_TV_RESET = 0.3  # reset the POUCT tree when the coarse belief moved by more than this (total variation)
+_RESET_LEVEL = 2
+_MIN_COVERED = 0.02  # a graph that sees less belief mass than this is resampled at every plan
+
+
+@dataclass
+class PlannedMove:
+    """Move the camera to graph node ``node_id`` at world pose ``camera_pose7`` [x y z qx qy qz qw]."""
+
+    node_id: int
+    camera_pose7: np.ndarray
+    expected_cost: float
+    stats: dict = field(default_factory=dict)
+    action: MosAction | None = field(default=None, repr=False)
+
+
+@dataclass
+class PlannedFind:
+    """Declare ``object_ids`` found at ``locations_world`` (id -> (3,) world m)."""
+
+    object_ids: list[str]
+    locations_world: dict[str, np.ndarray]
+    stats: dict = field(default_factory=dict)
+    action: MosAction | None = field(default=None, repr=False)
+
+
+@dataclass
+class ObservationSummary:
+    """What one update used: ``visible_world`` (V,3) voxel centres, ``num_labeled`` per object id."""
+
+    visible_world: np.ndarray
+    num_visible: int
+    num_labeled: dict[str, int]
+
+
+@dataclass
+class BeliefVoxels:
+    centers_world: np.ndarray
+    edge_m: float
+    probs: np.ndarray
+
+
+@dataclass
+class RobotState:
+    camera_pose7: np.ndarray
+    found: list
+    graph_nodes_world: np.ndarray
+    graph_edges: np.ndarray
+
+
+def _check_pose(pose7) -> np.ndarray:
+    try:
+        p = np.asarray(pose7, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidPoseError(f"pose must be 7 numbers [x, y, z, qx, qy, qz, qw], got {pose7!r}") from None
+    if p.shape != (7,):
+        raise InvalidPoseError(f"pose must be [x, y, z, qx, qy, qz, qw] (7 numbers), got shape {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise InvalidPoseError(f"pose has NaN/inf entries: {p.tolist()}")
+    n = float(np.linalg.norm(p[3:]))
+    if abs(n - 1.0) > 1e-3:
+        raise InvalidPoseError(f"pose quaternion is not unit length (norm {n:.6g})")
+    p = p.copy()
+    p[3:] /= n
+    return p
+
+
+def _check_cloud(cloud) -> np.ndarray:
+    a = np.asarray(cloud)
+    if a.ndim != 2 or a.shape[1] != 3 or not np.issubdtype(a.dtype, np.number):
+        raise InvalidPointCloudError(f"point cloud must be a numeric (N, 3) array, got shape {a.shape}")
+    a = a.astype(np.float64, copy=False)
+    a = a[np.isfinite(a).all(axis=1)]
+    if a.shape[0] == 0:
+        raise InvalidPointCloudError("point cloud is empty or has no finite point")
+    return a
+
+
+def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) of a rotation matrix."""
+    m = R
+    t = m[0, 0] + m[1, 1] + m[2, 2]
+    if t > 0:
+        s = math.sqrt(t + 1.0) * 2
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
+        q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
+        q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+    else:
+        s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
+        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
+    q = np.array(q)
+    return q / np.linalg.norm(q)
+
+
+def _quat_matrix(q) -> np.ndarray:
+    x, y, z, w = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def look_pose(position_world, target_world) -> np.ndarray:
+    """World pose7 at ``position_world`` looking at ``target_world`` (camera +x forward, level, no roll)."""
+    p = np.asarray(position_world, dtype=float)
+    d = np.asarray(target_world, dtype=float) - p
+    v = View.toward(float(d[0]), float(d[1]), float(d[2]))
+    return np.concatenate([p, _quat_from_matrix(v.matrix())])
+
+
+class SearchAgent:
+    """One robot's search (see the module doc and docs/architecture.md).
+
+    Raises InvalidConfigError / InvalidPointCloudError / InvalidPoseError /
+    InvalidInputError before building anything.
+    """
+
+    def __init__(self, config: AgentConfig, cloud_world, camera_pose7):
+        if not isinstance(config, AgentConfig):
+            raise InvalidInputError(f"config must be an AgentConfig, got {type(config).__name__}")
+        cloud = _check_cloud(cloud_world)
+        pose = _check_pose(camera_pose7)
+        sr = config.search_region
+        self.config = config
+        center = pose[:3] if sr.center is None else np.asarray(sr.center, dtype=float)
+        self.region = SearchRegion(center, sr.region_size, sr.octree_size, sr.res, sr.rotation)
+        self.occupancy = OccupancyOctree(self.region, fill_below=sr.occupancy_fill_height, inflation=sr.inflation)
+        self.occupancy.insert_point_cloud(cloud)
+        self._ids = [o.id for o in config.objects]
+        self._index = {oid: j for j, oid in enumerate(self._ids)}
+        self.beliefs = {
+            o.id: make_belief(self.region, o.prior, self.occupancy, sr.prior_from_occupancy) for o in config.objects
+        }
+        self.cameras: dict[str, FrustumCamera] = {}
+        self.likelihoods: dict[str, tuple[float, float]] = {}
+        self.occlusion: dict[str, bool] = {}
+        self._cam_models: list[CameraModel] = []
+        for oid in self._ids:
+            det = config.detector(oid)
+            self.cameras[oid] = FrustumCamera(fov_deg=det.fov_deg, aspect=det.aspect, near=det.near, far=det.far)
+            a, b = det.likelihoods()
+            self.likelihoods[oid] = (a, b)
+            self.occlusion[oid] = det.occlusion
+            self._cam_models.append(
+                CameraModel(det.fov_deg, det.aspect, det.near / sr.res, det.far / sr.res,
+                            detection_probability(a, b, det.true_positive))
+            )
+        self.reward = config.reward
+        self.rng = np.random.default_rng(config.seed)
+        self._found: set[str] = set()
+        self._pose = pose
+        self.planner = None
+        self._planner_config: PlannerConfig | None = None
+        self.graph: ViewGraph | None = None
+        self.problem: SearchProblem | None = None
+        self._vis_cache: dict[tuple, bytearray] = {}
+        self._vis_version = self.occupancy.version
+        self._graph_version = -1
+        self.last_detected = 0
+        self.last_find_newly = 0
+        self.graph_resamples = 0
+        self._resample_graph()
+
+    # --- properties ------------------------------------------------------------
+    @property
+    def object_ids(self) -> list[str]:
+        return list(self._ids)
+
+    @property
+    def found(self) -> list[str]:
+        return [oid for oid in self._ids if oid in self._found]
+
+    @property
+    def done(self) -> bool:
+        return len(self._found) == len(self._ids)
+
+    @property
+    def has_planner(self) -> bool:
+        return self.planner is not None
+
+    @property
+    def camera_pose7(self) -> np.ndarray:
+        return self._pose.copy()
+
+    @property
+    def found_mask(self) -> int:
+        return sum(1 << self._index[oid] for oid in self._found)
+
+    @property
+    def robot_node(self) -> int:
+        """Graph node the robot is at (valid after ``prepare_planning``)."""
+        return self._robot_node
+
+    @property
+    def robot_view(self) -> View:
+        _, R = self.region.pose_world_to_grid(self._pose)
+        return View(R[:, 0], R[:, 1], R[:, 2])
+
+    def planning_beliefs(self, unfound_only: bool = False) -> list:
+        """OctreeBeliefs in object order (only the unfound ones with ``unfound_only``)."""
+        return [self.beliefs[oid] for oid in self._ids if not (unfound_only and oid in self._found)]
+
+    # --- region / planner ----------------------------------------------------
+    def update_region(self, cloud_world) -> int:
+        """Merge a later cloud into the occupancy; returns the number of points inside G*."""
+        cloud = _check_cloud(cloud_world)
+        return self.occupancy.insert_point_cloud(cloud)
+
+    def set_planner(self, planner_config: PlannerConfig) -> None:
+        """Create the planner named by ``planner_config.type`` (replaces any previous one)."""
+        if not isinstance(planner_config, PlannerConfig):
+            raise InvalidInputError(f"planner_config must be a PlannerConfig, got {type(planner_config).__name__}")
+        self.planner = make_planner(planner_config, self.rng)
+        self._planner_config = planner_config
+        self.problem = None
+
+    # --- graph and planning model --------------------------------------------
+    def _reach_m(self) -> float:
+        fars = [self.cameras[oid].far for oid in self._ids if oid not in self._found] or [
+            c.far for c in self.cameras.values()
+        ]
+        return float(max(fars))
+
+    def _plan_occlusion(self) -> bool:
+        """Occlusion in the planning model: on if any detector is occlusion-aware."""
+        return any(self.occlusion.values())
+
+    def _resample_graph(self) -> None:
+        self.graph = sample_view_graph(
+            self.region,
+            self.occupancy,
+            self.planning_beliefs(unfound_only=True),
+            self._pose[:3],
+            self.config.view_graph,
+            self._reach_m(),
+            self.rng,
+            occlusion=self._plan_occlusion(),
+        )
+        self._graph_version = self.occupancy.version
+        self._robot_node = 0
+        self.problem = None
+        self._covered_at_sampling = None
+        self.graph_resamples += 1
+
+    def _visibility(self, position_world: np.ndarray) -> bytearray:
+        if self.occupancy.version != self._vis_version:
+            self._vis_cache.clear()
+            self._vis_version = self.occupancy.version
+        key = tuple(np.round(position_world, 5).tolist())
+        v = self._vis_cache.get(key)
+        if v is None:
+            far = max(c.far for c in self.cameras.values())
+            v = self._vis_cache[key] = node_visibility(
+                self.region, self.occupancy, position_world, far, occlusion=self._plan_occlusion()
+            )
+        return v
+
+    def prepare_planning(self) -> None:
+        """Resample the graph if needed, locate the robot on it, build the SearchProblem."""
+        g = self.graph
+        tol = max(self.region.res, 0.5 * self.config.view_graph.sep)  # a robot near a node is at it
+        node = g.nearest_node(self._pose[:3], tol)
+        resample = node is None
+        if not resample and self.occupancy.version != self._graph_version:
+            free = self.occupancy.is_free(g.positions_world)
+            free[node] = True
+            resample = not bool(free.all())
+            self._graph_version = self.occupancy.version
+        if not resample and self.problem is not None:
+            cov = self._visible_mass()
+            ref = self._covered_at_sampling
+            resample = cov < self.config.view_graph.resample_threshold * ref or ref < _MIN_COVERED
+        if resample:
+            self._resample_graph()
+            node = 0
+        self._robot_node = node
+        if self.problem is not None and self._vis_version != self.occupancy.version:
+            self.problem = None
+        if self.problem is None:
+            tol_deg = None if self._planner_config is None else self._planner_config.find_facing_tol_deg
+            import random as _random
+
+            self.problem = SearchProblem(
+                self.region.octree_size,
+                self.graph.positions_grid.tolist(),
+                self.graph.neighbors(),
+                [self._visibility(p) for p in self.graph.positions_world],
+                self._cam_models,
+                self.reward,
+                self.region.res,
+                _random.Random(0),
+                find_facing_tol_deg=tol_deg,
+            )
+            if self.planner is not None:
+                self.planner.reset()
+            if self._covered_at_sampling is None:
+                self._covered_at_sampling = self._visible_mass()
+
+    def _node_keys(self, node: int) -> np.ndarray:
+        """(V, 3) ground keys visible from graph ``node`` (cached per SearchProblem)."""
+        cache = self.problem.__dict__.setdefault("_node_keys", {})
+        k = cache.get(node)
+        if k is None:
+            S = self.region.octree_size
+            idx = np.flatnonzero(np.frombuffer(self.problem.visibility[node], dtype=np.uint8))
+            k = cache[node] = np.stack(np.unravel_index(idx, (S, S, S)), axis=1)
+        return k
+
+    def _visible_mass(self) -> float:
+        """Fraction of the unfound targets' belief in cells some graph node sees (``view_graph.visible_mass``)."""
+        beliefs = self.planning_beliefs(unfound_only=True)
+        if not beliefs:
+            return 1.0
+        cache = self.problem.__dict__
+        if "_union_keys" not in cache:
+            S = self.region.octree_size
+            union = np.zeros(S**3, dtype=bool)
+            for v in self.problem.visibility:
+                union |= np.frombuffer(v, dtype=np.uint8).astype(bool)
+            cache["_union_keys"] = np.stack(np.unravel_index(np.flatnonzero(union), (S, S, S)), axis=1)
+        keys = cache["_union_keys"]
+        return float(sum(b.prob(keys).sum() for b in beliefs) / len(beliefs)) if keys.shape[0] else 0.0
+
+    def plan(self, cancel: Callable[[], bool] | None = None) -> PlannedMove | PlannedFind:
+        """Next action (PlannedMove or PlannedFind, with ``.stats``); PlannerNotSetError / SearchFinishedError."""
+        if self.planner is None:
+            raise PlannerNotSetError("no planner: call set_planner (CreatePlanner) first")
+        if self.done:
+            raise SearchFinishedError("every target is already found: nothing left to plan")
+        self.prepare_planning()
+        action = self.planner.plan(self, cancel)
+        stats = dict(self.planner.last_stats)
+        if action.is_find:
+            ids, locs = self._find_targets()
+            return PlannedFind(ids, locs, stats, action)
+        return self._move(action, stats)
+
+    def _move(self, action: MosAction, stats: dict) -> PlannedMove:
+        n = action.node
+        pos = self.graph.positions_world[n]
+        target = self._look_target(n)
+        pose = look_pose(pos, target)
+        r = self.reward
+        dist = float(np.linalg.norm(pos - self._pose[:3]))
+        f_old = _quat_matrix(self._pose[3:])[:, 0]
+        f_new = _quat_matrix(pose[3:])[:, 0]
+        ang = math.acos(max(-1.0, min(1.0, float(f_old @ f_new))))
+        cost = r.step_cost + r.cost_per_m * dist + r.cost_per_rad * ang
+        return PlannedMove(int(n), pose, float(cost), stats, action)
+
+    def _look_target(self, node: int) -> np.ndarray:
+        """World point the camera at ``node`` looks at (see the module doc)."""
+        S = self.region.octree_size
+        level = min(self.config.view_graph.score_level, self.region.max_level)
+        beliefs = self.planning_beliefs(unfound_only=True)
+        unfound = [oid for oid in self._ids if oid not in self._found]
+        keys = self._node_keys(node)
+        if keys.shape[0] and beliefs:
+            w = np.zeros(keys.shape[0])
+            for b in beliefs:
+                w += b.prob(keys)
+            keys, w = keys[w > 0], w[w > 0]
+            if keys.shape[0]:
+                # aggregate to 2x2x2 blocks (mass-weighted centres): 8x fewer frustum tests
+                bk = keys >> 1
+                s1 = S >> 1
+                uniq, inv = np.unique((bk[:, 0] * s1 + bk[:, 1]) * s1 + bk[:, 2], return_inverse=True)
+                mass = np.bincount(inv, weights=w)
+                rel_c = keys + 0.5 - self.graph.positions_grid[node]
+                rel = np.stack([np.bincount(inv, weights=w * rel_c[:, d]) for d in range(3)], axis=1) / mass[:, None]
+                keys = np.stack(np.unravel_index(uniq, (s1, s1, s1)), axis=1) * 2
+                w = mass
+                dirs = self._look_candidates(keys, w, rel, level)
+                cam = self._cam_models[self._index[unfound[0]]]
+                best = self._best_direction(rel, w, dirs, cam)
+                if best is not None:
+                    return self.region.grid_coords_to_world((self.graph.positions_grid[node] + best)[None])[0]
+        best_k, best_p = None, -1.0
+        for b in beliefs:
+            k, p = b.top_k(1, level=level)
+            if len(p) and p[0] > best_p:
+                best_k, best_p = k, float(p[0])
+        if best_k is None:
+            return self.graph.positions_world[node] + _quat_matrix(self._pose[3:])[:, 0]
+        return self.region.grid_to_world(best_k, level=level)[0]
+
+    @staticmethod
+    def _look_candidates(keys: np.ndarray, w: np.ndarray, rel: np.ndarray, level: int) -> np.ndarray:
+        """Candidate view directions (D, 3): toward the 24 coarse nodes with the most visible mass
+        (their mass-weighted centres) and 26 fixed directions (axes, diagonals)."""
+        ck = keys >> level
+        s = int(ck.max()) + 1
+        block = (ck[:, 0] * s + ck[:, 1]) * s + ck[:, 2]
+        _, inv = np.unique(block, return_inverse=True)
+        mass = np.bincount(inv, weights=w)
+        centre = np.stack([np.bincount(inv, weights=w * rel[:, d]) for d in range(3)], axis=1) / mass[:, None]
+        top = np.argsort(-mass, kind="stable")[:24]
+        g = np.array([(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if (a, b, c) != (0, 0, 0)],
+                     dtype=float)
+        return np.vstack([centre[top], g])
+
+    @staticmethod
+    def _best_direction(rel: np.ndarray, w: np.ndarray, dirs: np.ndarray, cam: CameraModel) -> np.ndarray | None:
+        """The direction of ``dirs`` whose frustum (level camera, ``cam`` in cells) holds the most mass ``w``."""
+        n = np.linalg.norm(dirs, axis=1)
+        dirs = dirs[n > 1e-9] / n[n > 1e-9, None]
+        if dirs.shape[0] == 0:
+            return None
+        f = dirs
+        h = np.linalg.norm(f[:, :2], axis=1)
+        left = np.where(h[:, None] > 1e-9, np.stack([-f[:, 1], f[:, 0], np.zeros_like(h)], axis=1)
+                        / np.maximum(h, 1e-9)[:, None], np.array([0.0, 1.0, 0.0]))
+        up = np.cross(f, left)
+        x = rel @ f.T  # (V, D)
+        y = rel @ left.T
+        z = rel @ up.T
+        inside = (x >= cam.near) & (x <= cam.far) & (np.abs(y) <= x * cam.tan_h) & (np.abs(z) <= x * cam.tan_v)
+        score = w @ inside
+        best = int(np.argmax(score))
+        if score[best] <= 0:
+            return None
+        return f[best] * max(cam.near + 1.0, min(cam.far, float(np.linalg.norm(rel, axis=1).mean())))
+
+    def _find_targets(self) -> tuple[list[str], dict[str, np.ndarray]]:
+        masses = {}
+        best_cell = {}
+        for oid in self._ids:
+            if oid in self._found:
+                continue
+            vis, _ = self.cameras[oid].visible_keys(
+                self.region, self.occupancy, self._pose, occlusion=self.occlusion[oid]
+            )
+            if vis.shape[0] == 0:
+                masses[oid] = 0.0
+                continue
+            p = self.beliefs[oid].prob(vis)
+            masses[oid] = float(p.sum())
+            best_cell[oid] = vis[int(np.argmax(p))]
+        ids = [oid for oid, m in masses.items() if m >= 0.5]
+        if not ids:
+            ids = [max(masses, key=lambda o: (masses[o], -self._index[o]))]
+        locs = {}
+        for oid in ids:
+            if oid in best_cell:
+                locs[oid] = self.region.grid_to_world(best_cell[oid][None])[0]
+            else:
+                k, _ = self.beliefs[oid].top_k(1)
+                locs[oid] = self.region.grid_to_world(k)[0]
+        return ids, locs
+
+    # --- observation ---------------------------------------------------------
+    def update(
+        self,
+        camera_pose7,
+        detections: Iterable[Detection] = (),
+        objects_found: Sequence[str] = (),
+        action: PlannedMove | PlannedFind | None = None,
+    ) -> ObservationSummary:
+        """Belief update from the camera at ``camera_pose7`` with ``detections`` (genmos.octree Detection).
+
+        Objects in ``objects_found`` are marked found (their beliefs stop
+        mattering); ``action`` (the executed planned action) and the detections
+        are passed on to the planner. Raises InvalidPoseError, UnknownObjectError,
+        InvalidInputError before changing anything.
+        """
+        pose = _check_pose(camera_pose7)
+        dets = list(detections)
+        for d in dets:
+            if not isinstance(d, Detection):
+                raise InvalidInputError(f"detections must be Detection objects, got {type(d).__name__}")
+            d.validate()
+            if d.label not in self._index:
+                raise UnknownObjectError(f"detection label {d.label!r} is not a searched object {self._ids}")
+        found_new = list(objects_found)
+        for oid in found_new:
+            if oid not in self._index:
+                raise UnknownObjectError(f"objects_found names {oid!r}, not a searched object {self._ids}")
+        if action is not None and not isinstance(action, (PlannedMove, PlannedFind)):
+            raise InvalidInputError(f"action must be a PlannedMove or PlannedFind, got {type(action).__name__}")
+        unfound = [oid for oid in self._ids if oid not in self._found]
+        cams = {oid: self.cameras[oid] for oid in unfound}
+        obs = {}
+        for flag in (True, False):  # one pass per occlusion setting
+            group = {oid: c for oid, c in cams.items() if self.occlusion[oid] == flag}
+            if group:
+                obs.update(build_observations(self.region, self.occupancy, group, pose,
+                                              [d for d in dets if d.label in group], occlusion=flag))
+        before = self._coarse(unfound)
+        for oid, o in obs.items():
+            a, b = self.likelihoods[oid]
+            try:
+                apply_observation(self.beliefs[oid], o, a, b)
+            except InvalidInputError:
+                # the update would zero the belief (a contradiction): keep the prior belief
+                pass
+        prev_found = set(self._found)
+        self._found.update(found_new)
+        self._pose = pose
+        detected = 0
+        num_labeled = {}
+        for oid in self._ids:
+            o = obs.get(oid)
+            num_labeled[oid] = 0 if o is None else o.num_labeled
+            if o is not None and o.num_labeled and oid not in self._found:
+                detected |= 1 << self._index[oid]
+        self.last_detected = detected
+        self.last_find_newly = len(self._found - prev_found)
+        if obs:
+            keys = np.unique(np.concatenate([o.keys for o in obs.values()]), axis=0)
+        else:
+            keys = np.zeros((0, 3), dtype=np.int64)
+        visible_world = self.region.grid_to_world(keys) if keys.shape[0] else np.zeros((0, 3))
+        if self.planner is not None:
+            changed = self._found != prev_found or self._tv(before, self._coarse(unfound)) > _TV_RESET
+            if changed or action is None or action.action is None or self.problem is None:
+                self.planner.reset()
+            else:
+                self.planner.update(self, action.action, self.problem.observation(detected))
+        return ObservationSummary(visible_world, int(keys.shape[0]), num_labeled)
+
+    def _coarse(self, ids: list[str]) -> list[np.ndarray]:
+        level = min(_RESET_LEVEL, self.region.max_level)
+        return [self.beliefs[oid].prob_grid(level) for oid in ids]
+
+    @staticmethod
+    def _tv(a: list[np.ndarray], b: list[np.ndarray]) -> float:
+        if not a:
+            return 0.0
+        return max(0.5 * float(np.abs(x - y).sum()) for x, y in zip(a, b))
+
+    # --- reports -------------------------------------------------------------
+    def object_beliefs(
+        self, object_ids: Sequence[str] | None = None, top_k: int | None = None,
+        threshold: float | None = None, level: int = 0,
+    ) -> dict[str, BeliefVoxels]:
+        """Belief voxels per object: the ``top_k`` most probable, or those >= ``threshold``, else all nonzero."""
+        ids = self._ids if object_ids is None else list(object_ids)
+        for oid in ids:
+            if oid not in self._index:
+                raise UnknownObjectError(f"unknown object id {oid!r}; searched objects: {self._ids}")
+        if not isinstance(level, (int, np.integer)) or not (0 <= level <= self.region.max_level):
+            raise InvalidInputError(f"level must be an integer in 0..{self.region.max_level}, got {level}")
+        if top_k is not None and (not isinstance(top_k, (int, np.integer)) or top_k < 0):
+            raise InvalidInputError(f"top_k must be an integer >= 0, got {top_k}")
+        if threshold is not None and not (np.isfinite(threshold) and 0 <= threshold <= 1):
+            raise InvalidInputError(f"threshold must be in [0, 1], got {threshold}")
+        out = {}
+        for oid in ids:
+            b = self.beliefs[oid]
+            if top_k is not None:
+                keys, probs = b.top_k(int(top_k), level=level)
+            else:
+                keys, probs = b.above(0.0 if threshold is None else float(threshold), level=level)
+            centers = self.region.grid_to_world(keys, level=level) if len(keys) else np.zeros((0, 3))
+            out[oid] = BeliefVoxels(centers, self.region.res * (1 << level), probs)
+        return out
+
+    def robot_state(self) -> RobotState:
+        g = self.graph
+        return RobotState(self._pose.copy(), self.found, g.positions_world.copy(), g.edges.copy())

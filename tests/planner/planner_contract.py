@@ -1,0 +1,73 @@
+"""``assert_planner_contract``: what every planner must do (POMDPTools-style solver contract)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from genmos.config import PlannerConfig
+from genmos.errors import SearchFinishedError
+from genmos.planner.agent import PlannedFind, PlannedMove
+
+
+def _legal(agent, planned) -> None:
+    assert planned.action in agent.problem.actions[agent.robot_node]
+    assert set(planned.stats) >= {"num_sims", "planning_time_s", "max_depth"}
+    if isinstance(planned, PlannedMove):
+        assert 0 <= planned.node_id < agent.graph.num_nodes
+        np.testing.assert_allclose(planned.camera_pose7[:3], agent.graph.positions_world[planned.node_id])
+        assert abs(np.linalg.norm(planned.camera_pose7[3:]) - 1.0) < 1e-9
+        assert planned.expected_cost >= agent.reward.step_cost
+    else:
+        assert isinstance(planned, PlannedFind)
+        assert planned.object_ids and set(planned.object_ids) <= set(agent.object_ids) - set(agent.found)
+        assert set(planned.locations_world) == set(planned.object_ids)
+
+
+def _sequence(make_agent, planner_cfg: PlannerConfig, steps: int) -> list[str]:
+    agent = make_agent()
+    agent.set_planner(planner_cfg)
+    names = []
+    for _ in range(steps):
+        p = agent.plan()
+        names.append(p.action.name)
+        pose = p.camera_pose7 if isinstance(p, PlannedMove) else agent.camera_pose7
+        agent.update(pose, [], action=p)
+    return names
+
+
+def assert_planner_contract(planner_name: str, make_agent, num_sims: int = 64, rollout_policy: str = "heuristic") -> None:
+    """``make_agent()`` returns a fresh SearchAgent with at least one unfound target (same seed each call).
+
+    Checks: a legal action with stats; the budget (num_sims exactly for POUCT,
+    a cancel callback stops it after one chunk); determinism under a seed;
+    SearchFinishedError once every target is found (agent and planner level).
+    """
+    cfg = PlannerConfig(type=planner_name, num_sims=num_sims, max_depth=6, rollout_policy=rollout_policy)
+    agent = make_agent()
+    agent.set_planner(cfg)
+    assert agent.has_planner
+    planned = agent.plan()
+    _legal(agent, planned)
+    if planner_name == "pouct":
+        assert planned.stats["num_sims"] == num_sims
+        assert 1 <= planned.stats["max_depth"] <= cfg.max_depth + 1
+        # time budget mode with a cancel callback that fires at the first poll
+        agent.set_planner(PlannerConfig(type="pouct", planning_time=600.0, rollout_policy=rollout_policy))
+        calls = []
+        planned = agent.plan(cancel=lambda: calls.append(1) or True)
+        _legal(agent, planned)
+        assert len(calls) == 1 and 0 < planned.stats["num_sims"]
+    else:
+        assert planned.stats["num_sims"] == 0
+    # deterministic under the config seed
+    assert _sequence(make_agent, cfg, 3) == _sequence(make_agent, cfg, 3)
+    # never plans after all targets are found
+    agent = make_agent()
+    agent.set_planner(cfg)
+    agent.update(agent.camera_pose7, [], objects_found=agent.object_ids)
+    assert agent.done
+    with pytest.raises(SearchFinishedError):
+        agent.plan()
+    with pytest.raises(SearchFinishedError):
+        agent.planner.plan(agent)

@@ -44,6 +44,7 @@ class MoveViewpoint:
     goal: Pose
     node_id: int
     expected_cost: float
+    stats: dict = field(default_factory=dict, compare=False)  # num_sims, planning_time_s, max_depth
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,7 @@ class Find:
     action_id: str
     object_ids: tuple[str, ...]
     locations: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    stats: dict = field(default_factory=dict, compare=False)  # num_sims, planning_time_s, max_depth
 
 
 Action = MoveViewpoint | Find
@@ -64,3 +66,64 @@ class Observation:
 
     detections: tuple[Detection, ...] = ()
     cloud: np.ndarray | None = None  # (N, 3) float32 world-frame points, or None
+
+
+# --- results of the query / observation RPCs -------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RegionUpdate:
+    """UpdateSearchRegion's answer: lifecycle ``state`` name, whether it built the agent, points accepted."""
+
+    state: str
+    created: bool
+    num_points: int
+
+
+@dataclass(frozen=True)
+class ObservationResult:
+    """ProcessObservation's answer: visible voxel count, labeled voxels per object, found ids, done flag.
+
+    ``fov_voxels`` is the (V, 3) float32 world-frame centers of the visible FOV
+    voxels (edge ``fov_edge_m``) when asked for, else None.
+    """
+
+    found: tuple[str, ...]
+    done: bool
+    num_visible: int = 0
+    num_labeled: dict[str, int] = field(default_factory=dict)
+    fov_voxels: np.ndarray | None = None
+    fov_edge_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class ObjectBelief:
+    """Belief of one object: ``centers`` (N, 3) world m, cubes of edge ``edge_m``, ``probs`` (N,) non-increasing."""
+
+    object_id: str
+    centers: np.ndarray
+    edge_m: float
+    probs: np.ndarray
+    found: bool = False
+
+
+@dataclass(frozen=True)
+class RobotBelief:
+    """The agent's robot state: camera pose, found ids, lifecycle ``state`` name, view graph (world m)."""
+
+    camera_pose: Pose
+    found: tuple[str, ...]
+    state: str
+    action_in_flight: str
+    graph_nodes: np.ndarray  # (K, 3) float32
+    graph_edges: np.ndarray  # (E, 2) int32 node ids
+
+
+@dataclass(frozen=True)
+class ServerEvent:
+    """A ListenServer message. ``type``: "status" | "request_update_search_region" | "agent_deleted"."""
+
+    type: str
+    state: str  # lifecycle state name, e.g. "ready", "action_in_flight"
+    message: str
+    time_s: float  # POSIX seconds

@@ -1,0 +1,150 @@
+"""``genmos bench server --json``: RPC latencies over loopback (medians over repeats).
+
+Measures, against an in-process server on 127.0.0.1 (or ``--address``):
+``update_region_ms`` (UpdateSearchRegion with a 100,000-point cloud into an
+existing 32^3 agent), ``first_region_ms`` (the first UpdateSearchRegion, which
+builds the agent), ``process_observation_ms`` (one 3D box detection, 32^3),
+``plan_action_ms`` (POUCT, num_sims 200) and ``get_beliefs_ms`` (top 1,000
+voxels of one object). Targets: update_region_ms <= 150, process_observation_ms <= 20.
+In-process it also times the same two calls on the core agent directly
+(``core_*_ms``), so the wire's share is the difference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import numpy as np
+
+BENCH_YAML = """
+search_region: {octree_size: 32, res: 0.1, region_size: [3.2, 3.2, 2.4], center: [0.0, 0.0, 1.2]}
+objects: [{id: cup, size: 0.126}, {id: book, size: 0.126}]
+detectors:
+  cup: {fov_deg: 60, near: 0.2, far: 2.0, true_positive: 0.9, false_positive: 0.01}
+  book: {fov_deg: 60, near: 0.2, far: 2.0, true_positive: 0.9, false_positive: 0.01}
+view_graph: {num_nodes: 10, sep: 0.4}
+planner: {type: pouct, num_sims: 200, max_depth: 10}
+seed: 0
+"""
+TARGETS = {"update_region_ms": 150.0, "process_observation_ms": 20.0}
+
+
+def bench_cloud(n: int, seed: int) -> np.ndarray:
+    """``n`` float32 points on a floor, two tables and a wall of a 3.2 x 3.2 x 2.4 m region."""
+    rng = np.random.default_rng(seed)
+    parts = [
+        ([-1.6, -1.6, 0.0], [1.6, 1.6, 0.02], 0.4),
+        ([0.3, -0.8, 0.7], [1.2, 0.4, 0.75], 0.2),
+        ([-1.0, 0.5, 0.4], [-0.2, 1.3, 0.45], 0.2),
+        ([1.55, -1.6, 0.0], [1.6, 1.6, 2.4], 0.2),
+    ]
+    counts = [int(n * w) for _, _, w in parts]
+    counts[0] += n - sum(counts)
+    return np.concatenate(
+        [rng.uniform(lo, hi, size=(c, 3)) for (lo, hi, _), c in zip(parts, counts)]
+    ).astype(np.float32)
+
+
+def _median_ms(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return round(statistics.median(times), 2)
+
+
+def _core_times(server, robot: str, clouds, poses, repeats: int) -> dict:
+    """The same calls on the in-process core agent, without gRPC (what the wire adds = the difference)."""
+    from genmos.octree.observation import Detection
+
+    entry = server.registry.get(robot)
+    agent = entry.agent
+    det = [Detection("cup", 0.9, box_center=(0.0, 0.0, 0.8), box_size=(0.126, 0.126, 0.126))]
+    arrays = [p.as_array() for p in poses]
+    i, j = iter(range(10**9)), iter(range(10**9))
+    with entry.lock:
+        return {
+            "core_update_region_ms": _median_ms(lambda: agent.update_region(clouds[next(i) % len(clouds)]), repeats),
+            "core_process_observation_ms": _median_ms(lambda: agent.update(arrays[next(j) % len(arrays)], det), repeats),
+        }
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print one JSON object (the default output)")
+    parser.add_argument("--address", default=None, help="bench a running server (default: in-process)")
+    parser.add_argument("--points", type=int, default=100_000, help="points per UpdateSearchRegion cloud")
+    parser.add_argument("--repeats", type=int, default=15, help="repeats per measurement")
+    parser.add_argument("--plan-repeats", type=int, default=7, help="repeats of PlanAction")
+    parser.add_argument("--num-sims", type=int, default=200, help="POUCT simulations per PlanAction")
+
+
+def run(args: argparse.Namespace) -> int:
+    from genmos.client.client import GenMOSClient
+    from genmos.client.types import Box3D, Detection, Pose
+
+    server = None
+    address = args.address
+    if address is None:
+        from genmos.server.app import ServerSettings, create_server
+
+        server, port = create_server(ServerSettings(port=0))
+        address = f"127.0.0.1:{port}"
+    robot = "bench"
+    try:
+        with GenMOSClient(address, timeout=120.0) as c:
+            c.wait_ready()
+            c.create_agent(robot, BENCH_YAML)
+            start = Pose((-1.3, -1.3, 1.2), (0.0, 0.0, 0.3826834, 0.9238795))  # looks diagonally across
+            clouds = [bench_cloud(args.points, seed) for seed in range(3)]
+            t0 = time.perf_counter()
+            c.update_search_region(robot, clouds[0], start)
+            first_region_ms = round((time.perf_counter() - t0) * 1e3, 2)
+            c.create_planner(robot, num_sims=args.num_sims)
+            c.process_observation(robot, start)  # warm caches (visibility) once
+            i = iter(range(10**9))
+            update_region_ms = _median_ms(
+                lambda: c.update_search_region(robot, clouds[next(i) % len(clouds)]), args.repeats
+            )
+            det = [Detection("cup", 0.9, Box3D(Pose((0.0, 0.0, 0.8)), (0.126, 0.126, 0.126)))]
+            poses = [start, Pose((-1.3, 0.0, 1.2)), Pose((0.0, -1.3, 1.2), (0.0, 0.0, 0.7071068, 0.7071068))]
+            j = iter(range(10**9))
+            process_observation_ms = _median_ms(
+                lambda: c.process_observation(robot, poses[next(j) % len(poses)], det), args.repeats
+            )
+
+            plan_times = []
+            sims = []
+            for _ in range(args.plan_repeats):
+                t0 = time.perf_counter()
+                action = c.plan_action(robot)
+                plan_times.append((time.perf_counter() - t0) * 1e3)
+                sims.append(action.stats.get("num_sims", 0))
+                c.process_observation(robot, start, action_id=action.action_id, status="aborted")
+            get_beliefs_ms = _median_ms(lambda: c.get_object_beliefs(robot, ["cup"], top_k=1000), args.repeats)
+            core = _core_times(server, robot, clouds, poses, args.repeats) if server is not None else {}
+            c.delete_agent(robot)
+    finally:
+        if server is not None:
+            server.stop(0)
+    out = {
+        "update_region_ms": update_region_ms,
+        "process_observation_ms": process_observation_ms,
+        "plan_action_ms": round(statistics.median(plan_times), 2),
+        "get_beliefs_ms": get_beliefs_ms,
+        "first_region_ms": first_region_ms,
+        **core,
+        "plan_num_sims": int(statistics.median(sims)),
+        "points": args.points,
+        "octree_size": 32,
+        "repeats": args.repeats,
+        "targets": TARGETS,
+        "meets_targets": update_region_ms <= TARGETS["update_region_ms"]
+        and process_observation_ms <= TARGETS["process_observation_ms"],
+        "address": "in-process 127.0.0.1" if args.address is None else args.address,
+    }
+    print(json.dumps(out, indent=None if args.json else 2))
+    return 0

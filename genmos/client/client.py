@@ -1,0 +1,369 @@
+"""``GenMOSClient``: one snake_case method per GenMOS RPC, numpy in, plain dataclasses out.
+
+World frame everywhere (meters, z up, quaternions x, y, z, w). Every call has
+a deadline (``timeout`` s by default, ``plan_timeout`` for PlanAction) and
+raises :mod:`genmos.client.errors` exceptions (retryable vs persistent).
+This module imports only grpc, numpy, ``genmos.proto`` and ``genmos.client``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator, Sequence
+from pathlib import Path
+
+import grpc
+import numpy as np
+
+from genmos.client.errors import GenMOSClientError, from_rpc_error
+from genmos.client.types import (
+    Action,
+    Detection,
+    Find,
+    MoveViewpoint,
+    ObjectBelief,
+    ObservationResult,
+    Pose,
+    RegionUpdate,
+    RobotBelief,
+    ServerEvent,
+)
+from genmos.proto.v1 import (
+    action_pb2,
+    agent_pb2,
+    genmos_service_pb2_grpc,
+    geometry_pb2,
+    observation_pb2,
+)
+
+DEFAULT_MAX_MESSAGE_BYTES = 64 * 1024 * 1024
+_F32 = np.dtype("<f4")
+_PLANNER_TYPES = {
+    "pouct": agent_pb2.PLANNER_TYPE_POUCT,
+    "greedy": agent_pb2.PLANNER_TYPE_GREEDY,
+    "random": agent_pb2.PLANNER_TYPE_RANDOM,
+}
+_PLANNER_NAMES = {v: k for k, v in _PLANNER_TYPES.items()}
+_ROLLOUTS = {"heuristic": agent_pb2.ROLLOUT_POLICY_HEURISTIC, "random": agent_pb2.ROLLOUT_POLICY_RANDOM}
+_PLANNER_PARAMS = ("planning_time", "num_sims", "max_depth", "discount", "exploration_const",
+                   "rollout_policy", "find_facing_tol_deg")
+_STATUS = {"finished": observation_pb2.ACTION_STATUS_FINISHED, "aborted": observation_pb2.ACTION_STATUS_ABORTED}
+_EVENT_NAMES = {
+    agent_pb2.SERVER_EVENT_TYPE_STATUS: "status",
+    agent_pb2.SERVER_EVENT_TYPE_REQUEST_UPDATE_SEARCH_REGION: "request_update_search_region",
+    agent_pb2.SERVER_EVENT_TYPE_AGENT_DELETED: "agent_deleted",
+}
+
+
+def _state_name(v: int) -> str:
+    return agent_pb2.AgentState.Name(v).removeprefix("AGENT_STATE_").lower() if v in agent_pb2.AgentState.values() else str(v)
+
+
+# --- numpy / dataclass -> wire ------------------------------------------------------------------
+def _pose_pb(pose: Pose | Sequence[float] | np.ndarray) -> geometry_pb2.Pose:
+    if isinstance(pose, Pose):
+        p = pose.as_array()
+    else:
+        p = np.asarray(pose, dtype=np.float64).reshape(-1)
+        if p.shape != (7,):
+            raise ValueError(f"a pose is a Pose or 7 numbers [x, y, z, qx, qy, qz, qw], got shape {p.shape}")
+    return geometry_pb2.Pose(
+        position=geometry_pb2.Vec3(x=p[0], y=p[1], z=p[2]),
+        orientation=geometry_pb2.Quaternion(x=p[3], y=p[4], z=p[5], w=p[6]),
+    )
+
+
+def cloud_pb(points: np.ndarray) -> geometry_pb2.PointCloud:
+    """Pack (N, 3) world-frame points as POINT_CLOUD_ENCODING_XYZ_FLOAT32_LE (no copy if already <f4)."""
+    pts = np.ascontiguousarray(points, dtype=_F32)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"a point cloud is an (N, 3) array, got shape {pts.shape}")
+    return geometry_pb2.PointCloud(
+        encoding=geometry_pb2.POINT_CLOUD_ENCODING_XYZ_FLOAT32_LE, num_points=len(pts), data=pts.tobytes()
+    )
+
+
+def _detection_pb(d: Detection) -> observation_pb2.Detection:
+    msg = observation_pb2.Detection(label=d.label, score=float(d.score))
+    if d.box is not None:
+        msg.box.center.CopyFrom(_pose_pb(d.box.center))
+        msg.box.size.CopyFrom(geometry_pb2.Vec3(x=d.box.size[0], y=d.box.size[1], z=d.box.size[2]))
+    return msg
+
+
+# --- wire -> dataclasses -----------------------------------------------------------------------
+def _pose_from_pb(p: geometry_pb2.Pose) -> Pose:
+    return Pose(
+        position=(p.position.x, p.position.y, p.position.z),
+        orientation=(p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w),
+    )
+
+
+def _voxels(v: geometry_pb2.VoxelSet) -> np.ndarray:
+    return np.frombuffer(v.centers, dtype=_F32).reshape(-1, 3)
+
+
+def _stats(s: action_pb2.PlanStats) -> dict:
+    return {
+        "num_sims": s.num_sims,
+        "planning_time_s": s.planning_time.ToNanoseconds() / 1e9,
+        "max_depth": s.max_depth,
+    }
+
+
+def action_from_pb(resp: action_pb2.PlanActionResponse) -> Action:
+    a = resp.action
+    kind = a.WhichOneof("kind")
+    stats = _stats(resp.stats)
+    if kind == "move_viewpoint":
+        m = a.move_viewpoint
+        return MoveViewpoint(
+            action_id=a.action_id, goal=_pose_from_pb(m.goal), node_id=m.node_id,
+            expected_cost=m.expected_cost, stats=stats,
+        )
+    if kind == "find":
+        locs = {loc.object_id: (loc.position.x, loc.position.y, loc.position.z) for loc in a.find.locations}
+        return Find(action_id=a.action_id, object_ids=tuple(a.find.object_ids), locations=locs, stats=stats)
+    raise GenMOSClientError(grpc.StatusCode.INTERNAL, "PlanAction returned an action with no kind", "PlanAction")
+
+
+class ServerEventStream:
+    """Iterator over ListenServer events; ``cancel()`` (or leaving a ``with`` block) ends it."""
+
+    def __init__(self, call):
+        self._call = call
+
+    def __iter__(self) -> Iterator[ServerEvent]:
+        try:
+            for m in self._call:
+                yield ServerEvent(
+                    type=_EVENT_NAMES.get(m.type, str(m.type)),
+                    state=_state_name(m.state),
+                    message=m.message,
+                    time_s=m.time.ToNanoseconds() / 1e9,
+                )
+        except grpc.RpcError as e:
+            if e.code() == grpc.StatusCode.CANCELLED and not self._call.is_active():
+                return  # we cancelled
+            raise from_rpc_error(e, "ListenServer") from None
+
+    def cancel(self) -> None:
+        self._call.cancel()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.cancel()
+        return False
+
+
+class GenMOSClient:
+    """A GenMOS client over one channel. ``address`` is "host:port".
+
+    ``timeout``: default deadline of every call, s; ``plan_timeout``: of PlanAction.
+    ``max_message_bytes``: receive limit (and send limit unless ``max_send_message_bytes``).
+    """
+
+    def __init__(
+        self,
+        address: str,
+        timeout: float = 10.0,
+        plan_timeout: float = 120.0,
+        max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
+        max_send_message_bytes: int | None = None,
+    ):
+        self.address = address
+        self.timeout = timeout
+        self.plan_timeout = plan_timeout
+        send = max_message_bytes if max_send_message_bytes is None else max_send_message_bytes
+        self._channel = grpc.insecure_channel(
+            address,
+            options=[
+                ("grpc.max_receive_message_length", int(max_message_bytes)),
+                ("grpc.max_send_message_length", int(send)),
+            ],
+        )
+        self._stub = genmos_service_pb2_grpc.GenMOSStub(self._channel)
+
+    # --- plumbing ------------------------------------------------------------------------
+    def _call(self, method: str, request, timeout: float | None):
+        try:
+            return getattr(self._stub, method)(request, timeout=self.timeout if timeout is None else timeout)
+        except grpc.RpcError as e:
+            raise from_rpc_error(e, method) from None
+
+    def wait_ready(self, timeout: float = 10.0) -> None:
+        """Block until the channel connects (raises UnavailableError after ``timeout`` s)."""
+        try:
+            grpc.channel_ready_future(self._channel).result(timeout=timeout)
+        except grpc.FutureTimeoutError:
+            from genmos.client.errors import UnavailableError
+
+            raise UnavailableError(grpc.StatusCode.UNAVAILABLE, f"no server at {self.address}", "connect") from None
+
+    @property
+    def channel(self) -> grpc.Channel:
+        return self._channel
+
+    def close(self) -> None:
+        self._channel.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    # --- RPCs ------------------------------------------------------------------------------
+    def create_agent(self, robot_id: str, config_yaml: str | Path, timeout: float | None = None) -> list[str]:
+        """CreateAgent from YAML text (or a path to a YAML file); returns the configured object ids."""
+        text = config_yaml.read_text() if isinstance(config_yaml, Path) else config_yaml
+        resp = self._call("CreateAgent", agent_pb2.CreateAgentRequest(robot_id=robot_id, config_yaml=text), timeout)
+        return list(resp.object_ids)
+
+    def update_search_region(
+        self,
+        robot_id: str,
+        cloud: np.ndarray,
+        camera_pose: Pose | Sequence[float] | None = None,
+        region_center: Sequence[float] | None = None,
+        timeout: float | None = None,
+    ) -> RegionUpdate:
+        """UpdateSearchRegion with an (N, 3) world cloud; ``camera_pose`` is required the first time."""
+        req = agent_pb2.UpdateSearchRegionRequest(robot_id=robot_id, cloud=cloud_pb(cloud))
+        if camera_pose is not None:
+            req.camera_pose.CopyFrom(_pose_pb(camera_pose))
+        if region_center is not None:
+            c = [float(x) for x in region_center]
+            req.region_center.CopyFrom(geometry_pb2.Vec3(x=c[0], y=c[1], z=c[2]))
+        resp = self._call("UpdateSearchRegion", req, timeout)
+        return RegionUpdate(state=_state_name(resp.state), created=resp.created, num_points=resp.num_points)
+
+    def process_observation(
+        self,
+        robot_id: str,
+        camera_pose: Pose | Sequence[float],
+        detections: Iterable[Detection] = (),
+        objects_found: Iterable[str] = (),
+        action_id: str | None = None,
+        status: str = "finished",
+        return_fov_voxels: bool = False,
+        timeout: float | None = None,
+    ) -> ObservationResult:
+        """ProcessObservation; with ``action_id`` it reports that action ``status`` ("finished" | "aborted")."""
+        req = observation_pb2.ProcessObservationRequest(
+            robot_id=robot_id,
+            camera_pose=_pose_pb(camera_pose),
+            detections=[_detection_pb(d) for d in detections],
+            objects_found=list(objects_found),
+            return_fov_voxels=return_fov_voxels,
+        )
+        if action_id is not None:
+            if status not in _STATUS:
+                raise ValueError(f"status must be 'finished' or 'aborted', got {status!r}")
+            req.action_result.CopyFrom(observation_pb2.ActionResult(action_id=action_id, status=_STATUS[status]))
+        req.stamp.GetCurrentTime()
+        resp = self._call("ProcessObservation", req, timeout)
+        fov = _voxels(resp.fov_voxels) if resp.HasField("fov_voxels") else None
+        return ObservationResult(
+            found=tuple(resp.found),
+            done=resp.done,
+            num_visible=resp.num_visible,
+            num_labeled={o.object_id: o.num_labeled for o in resp.objects},
+            fov_voxels=fov,
+            fov_edge_m=resp.fov_voxels.edge_m if fov is not None else 0.0,
+        )
+
+    def create_planner(self, robot_id: str, type: str | None = None, timeout: float | None = None, **params) -> str:
+        """CreatePlanner: ``type`` ("pouct" | "greedy" | "random", None = the config's) and overrides of
+        the config's planner keys (planning_time s, num_sims, max_depth, discount, exploration_const,
+        rollout_policy, find_facing_tol_deg). Returns the planner type in use."""
+        unknown = sorted(set(params) - set(_PLANNER_PARAMS))
+        if unknown:
+            raise ValueError(f"unknown planner parameters {unknown}; known: {list(_PLANNER_PARAMS)}")
+        req = agent_pb2.CreatePlannerRequest(robot_id=robot_id)
+        if type is not None:
+            if type not in _PLANNER_TYPES:
+                raise ValueError(f"planner type must be one of {sorted(_PLANNER_TYPES)}, got {type!r}")
+            req.type = _PLANNER_TYPES[type]
+        for key, value in params.items():
+            if value is None:
+                continue
+            if key == "planning_time":
+                req.planning_time.FromNanoseconds(round(float(value) * 1e9))
+            elif key == "rollout_policy":
+                if value not in _ROLLOUTS:
+                    raise ValueError(f"rollout_policy must be one of {sorted(_ROLLOUTS)}, got {value!r}")
+                req.rollout_policy = _ROLLOUTS[value]
+            elif key in ("num_sims", "max_depth"):
+                setattr(req, key, int(value))
+            else:
+                setattr(req, key, float(value))
+        resp = self._call("CreatePlanner", req, timeout)
+        return _PLANNER_NAMES.get(resp.type, str(resp.type))
+
+    def plan_action(self, robot_id: str, timeout: float | None = None) -> Action:
+        """PlanAction: the next MoveViewpoint or Find (``.stats`` holds num_sims, planning_time_s, max_depth)."""
+        resp = self._call(
+            "PlanAction", action_pb2.PlanActionRequest(robot_id=robot_id),
+            self.plan_timeout if timeout is None else timeout,
+        )
+        return action_from_pb(resp)
+
+    def listen_server(self, robot_id: str, timeout: float | None = None) -> ServerEventStream:
+        """ListenServer: a stream of ServerEvent until the agent is deleted or ``cancel()``.
+
+        No deadline unless ``timeout`` is given (a stream is long-lived).
+        """
+        call = self._stub.ListenServer(agent_pb2.ListenServerRequest(robot_id=robot_id), timeout=timeout)
+        return ServerEventStream(call)
+
+    def get_object_beliefs(
+        self,
+        robot_id: str,
+        object_ids: Iterable[str] | None = None,
+        top_k: int | None = None,
+        threshold: float | None = None,
+        level: int = 0,
+        timeout: float | None = None,
+    ) -> dict[str, ObjectBelief]:
+        """GetObjectBeliefs: per object the top-k voxels, those >= threshold, or (neither) all nonzero."""
+        if top_k is not None and threshold is not None:
+            raise ValueError("give top_k or threshold, not both")
+        req = agent_pb2.GetObjectBeliefsRequest(robot_id=robot_id, object_ids=list(object_ids or ()), level=level)
+        if top_k is not None:
+            req.top_k = int(top_k)
+        elif threshold is not None:
+            req.threshold = float(threshold)
+        resp = self._call("GetObjectBeliefs", req, timeout)
+        return {
+            b.object_id: ObjectBelief(
+                object_id=b.object_id,
+                centers=_voxels(b.voxels),
+                edge_m=b.voxels.edge_m,
+                probs=np.frombuffer(b.probs, dtype=_F32),
+                found=b.found,
+            )
+            for b in resp.beliefs
+        }
+
+    def get_robot_belief(self, robot_id: str, timeout: float | None = None) -> RobotBelief:
+        """GetRobotBelief: camera pose, found ids, lifecycle state, view graph."""
+        r = self._call("GetRobotBelief", agent_pb2.GetRobotBeliefRequest(robot_id=robot_id), timeout)
+        return RobotBelief(
+            camera_pose=_pose_from_pb(r.camera_pose),
+            found=tuple(r.found),
+            state=_state_name(r.state),
+            action_in_flight=r.action_in_flight,
+            graph_nodes=np.frombuffer(r.graph_nodes, dtype=_F32).reshape(-1, 3),
+            graph_edges=np.frombuffer(r.graph_edges, dtype=np.dtype("<i4")).reshape(-1, 2),
+        )
+
+    def delete_agent(self, robot_id: str, timeout: float | None = None) -> None:
+        """DeleteAgent (its ListenServer streams end)."""
+        self._call("DeleteAgent", agent_pb2.DeleteAgentRequest(robot_id=robot_id), timeout)
+
+    def reset(self, timeout: float | None = None) -> int:
+        """Reset: delete every agent; returns how many."""
+        return self._call("Reset", agent_pb2.ResetRequest(), timeout).num_deleted

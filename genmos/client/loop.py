@@ -1,0 +1,275 @@
+"""``SearchLoop``: the generic robot search loop, written once for every robot.
+
+create agent -> region cloud -> planner -> first observation, then repeat
+plan -> robot executes (``move_to`` / ``signal_find``) -> ``observe`` ->
+ProcessObservation (the action id and its status, the ids ``signal_find``
+confirmed; a cloud in the observation is sent with UpdateSearchRegion first)
+until every target is found, the step or time budget runs out, or the robot
+fails (then the action is reported aborted, ``robot.stop()`` is called and
+the loop ends cleanly). ``robot.stop()`` is called whenever the loop ends;
+the agent is deleted unless ``keep_agent``. Server errors propagate as
+:mod:`genmos.client.errors` exceptions after the same clean-up.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from genmos.client.client import GenMOSClient
+from genmos.client.robot import Robot
+from genmos.client.types import Action, Find, MoveViewpoint, Observation
+
+log = logging.getLogger("genmos.client.loop")
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """One loop step: the planned ``action``, whether the robot executed it (``ok``), the ids
+    confirmed by it, and the seconds spent in PlanAction (``plan_s``) and in
+    UpdateSearchRegion + ProcessObservation (``update_s``)."""
+
+    step: int
+    action: Action
+    ok: bool
+    confirmed: tuple[str, ...]
+    plan_s: float
+    update_s: float
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """Outcome of one search. ``reason``: "all_found" | "time_budget" | "max_steps" | "robot_failed".
+
+    ``false_finds`` counts, over every Find, the declared ids the robot did not confirm.
+    ``elapsed_s`` is the loop's clock at the end (wall time by default).
+    """
+
+    success: bool
+    found: tuple[str, ...]
+    false_finds: int
+    steps: int
+    planning_time_s: float
+    update_time_s: float
+    elapsed_s: float
+    reason: str
+    history: list[StepRecord] = field(default_factory=list)
+
+
+class _RobotFailed(Exception):
+    pass
+
+
+class SearchLoop:
+    """Drive ``robot`` with the agent ``robot_id`` on the server behind ``client``.
+
+    ``config_yaml``: agent config text. ``planner``: dict of CreatePlanner overrides
+    (``type`` and planner keys; None = the config's planner). ``max_steps``: planned
+    actions at most. ``time_budget_s``: stop planning once ``clock()`` reaches it.
+    ``clock``: callable returning elapsed system seconds (default: wall time since
+    ``run()`` began). ``on_step(record)`` is called after each step.
+    ``retry_failed_moves``: failed moves tolerated (reported aborted, then replanned)
+    before the robot counts as failed. ``listen``: follow the agent's ListenServer stream
+    and, when the server asks for it, send ``robot.region_cloud()`` again before the next
+    PlanAction. Live attributes while running:
+    ``planning_time_s``, ``update_time_s``, ``steps``.
+    """
+
+    def __init__(
+        self,
+        client: GenMOSClient,
+        robot: Robot,
+        robot_id: str,
+        config_yaml: str,
+        planner: dict | None = None,
+        max_steps: int = 100,
+        time_budget_s: float | None = None,
+        clock: Callable[[], float] | None = None,
+        on_step: Callable[[StepRecord], None] | None = None,
+        keep_agent: bool = False,
+        retry_failed_moves: int = 0,
+        listen: bool = False,
+    ):
+        self.client = client
+        self.robot = robot
+        self.robot_id = robot_id
+        self.config_yaml = config_yaml
+        self.planner = dict(planner or {})
+        self.max_steps = max_steps
+        self.time_budget_s = time_budget_s
+        self.clock = clock
+        self.on_step = on_step
+        self.keep_agent = keep_agent
+        self.retry_failed_moves = retry_failed_moves
+        self.listen = listen
+        self.region_requested = threading.Event()
+        self.region_updates = 0
+        self.planning_time_s = 0.0
+        self.update_time_s = 0.0
+        self.steps = 0
+        self.history: list[StepRecord] = []
+
+    # --- timed RPCs --------------------------------------------------------------------
+    def _timed_update(self, fn, *args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            self.update_time_s += time.perf_counter() - t0
+
+    @staticmethod
+    def _robot_call(fn, *args):
+        """Call a robot method; any exception it raises becomes _RobotFailed."""
+        try:
+            return fn(*args)
+        except Exception as e:  # any robot-side exception is a robot failure
+            raise _RobotFailed(f"{getattr(fn, '__name__', 'robot')}: {type(e).__name__}: {e}") from e
+
+    def _send_observation(self, obs: Observation, objects_found=(), action_id=None, status="finished"):
+        pose = self._robot_call(self.robot.camera_pose)
+        if obs.cloud is not None and len(obs.cloud):
+            self._timed_update(self.client.update_search_region, self.robot_id, obs.cloud, pose)
+        return self._timed_update(
+            self.client.process_observation, self.robot_id, pose, obs.detections,
+            objects_found=objects_found, action_id=action_id, status=status,
+        )
+
+    def _report_aborted(self, action_id: str) -> None:
+        try:
+            pose = self.robot.camera_pose()
+            self._timed_update(
+                self.client.process_observation, self.robot_id, pose, (), action_id=action_id, status="aborted"
+            )
+        except Exception as e:  # noqa: BLE001 - the robot already failed; the loop ends anyway
+            log.warning("could not report action %s aborted: %s", action_id, e)
+
+    # --- server requests (ListenServer) ---------------------------------------------------
+    def _start_listening(self):
+        stream = self.client.listen_server(self.robot_id)
+
+        def consume():
+            try:
+                for ev in stream:
+                    if ev.type == "request_update_search_region":
+                        self.region_requested.set()
+            except Exception as e:  # noqa: BLE001 - the stream is best effort; the loop goes on
+                log.debug("ListenServer for %s ended: %s", self.robot_id, e)
+
+        thread = threading.Thread(target=consume, name=f"listen-{self.robot_id}", daemon=True)
+        thread.start()
+        return stream, thread
+
+    def _send_region(self) -> None:
+        cloud = self._robot_call(self.robot.region_cloud)
+        pose = self._robot_call(self.robot.camera_pose)
+        self._timed_update(self.client.update_search_region, self.robot_id, cloud, pose)
+        self.region_updates += 1
+
+    # --- the loop ------------------------------------------------------------------------
+    def run(self) -> SearchResult:
+        t_start = time.perf_counter()
+        clock = self.clock or (lambda: time.perf_counter() - t_start)
+        targets = set(self.client.create_agent(self.robot_id, self.config_yaml))
+        found: set[str] = set()
+        false_finds = 0
+        reason = "max_steps"
+        failed_moves = 0
+        listening = None
+        in_flight = None
+        try:
+            self._send_region()
+            if self.listen:
+                listening = self._start_listening()
+            self.client.create_planner(self.robot_id, **self.planner)
+            found |= set(self._send_observation(self._robot_call(self.robot.observe)).found)
+            while True:
+                if targets <= found:
+                    reason = "all_found"
+                    break
+                if self.steps >= self.max_steps:
+                    reason = "max_steps"
+                    break
+                if self.time_budget_s is not None and clock() >= self.time_budget_s:
+                    reason = "time_budget"
+                    break
+                if self.region_requested.is_set():
+                    self.region_requested.clear()
+                    self._send_region()
+                t0 = time.perf_counter()
+                action = self.client.plan_action(self.robot_id)
+                plan_s = time.perf_counter() - t0
+                self.planning_time_s += plan_s
+                self.steps += 1
+                in_flight = action.action_id
+                u0 = self.update_time_s
+                try:
+                    ok, confirmed, obs = self._execute(action)
+                except _RobotFailed as e:
+                    log.warning("robot %s failed on step %d: %s", self.robot_id, self.steps, e)
+                    ok, confirmed, obs = False, (), None
+                if not ok:
+                    in_flight = None
+                    self._report_aborted(action.action_id)
+                    self._record(action, False, (), plan_s, self.update_time_s - u0)
+                    failed_moves += 1
+                    if failed_moves > self.retry_failed_moves:
+                        reason = "robot_failed"
+                        break
+                    continue
+                res = self._send_observation(obs, objects_found=confirmed, action_id=action.action_id)
+                in_flight = None
+                found |= set(res.found) & targets
+                if isinstance(action, Find):
+                    false_finds += len(set(action.object_ids) - set(confirmed))
+                self._record(action, True, confirmed, plan_s, self.update_time_s - u0)
+        except _RobotFailed as e:  # the robot failed outside an action (region, pose, observe)
+            log.warning("robot %s failed: %s", self.robot_id, e)
+            reason = "robot_failed"
+            if in_flight is not None:
+                self._report_aborted(in_flight)
+        finally:
+            if listening is not None:
+                listening[0].cancel()
+                listening[1].join(5.0)
+            self._stop_robot()
+            if not self.keep_agent:
+                try:
+                    self.client.delete_agent(self.robot_id)
+                except Exception as e:  # noqa: BLE001
+                    log.warning("could not delete agent %s: %s", self.robot_id, e)
+        return SearchResult(
+            success=targets <= found,
+            found=tuple(sorted(found)),
+            false_finds=false_finds,
+            steps=self.steps,
+            planning_time_s=self.planning_time_s,
+            update_time_s=self.update_time_s,
+            elapsed_s=float(clock()),
+            reason=reason,
+            history=list(self.history),
+        )
+
+    def _execute(self, action: Action) -> tuple[bool, tuple[str, ...], Observation | None]:
+        """Run ``action`` on the robot and observe; robot exceptions become _RobotFailed."""
+        if isinstance(action, MoveViewpoint):
+            if not self._robot_call(self.robot.move_to, action):
+                return False, (), None
+            confirmed: tuple[str, ...] = ()
+        else:
+            confirmed = tuple(self._robot_call(self.robot.signal_find, action))
+        return True, confirmed, self._robot_call(self.robot.observe)
+
+    def _record(self, action, ok, confirmed, plan_s, update_s) -> None:
+        rec = StepRecord(self.steps, action, ok, tuple(confirmed), plan_s, update_s)
+        self.history.append(rec)
+        if self.on_step is not None:
+            self.on_step(rec)
+
+    def _stop_robot(self) -> None:
+        try:
+            self.robot.stop()
+        except Exception as e:  # noqa: BLE001
+            log.warning("robot.stop() failed: %s", e)

@@ -1,0 +1,181 @@
+"""ListenServer streams, health, reflection and graceful stop."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import grpc
+import pytest
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+from grpc_reflection.v1alpha.proto_reflection_descriptor_database import (
+    ProtoReflectionDescriptorDatabase,
+)
+from server_scene import SMALL_YAML, START, scene_cloud
+
+from genmos.client.client import GenMOSClient
+from genmos.client.errors import NotFoundError
+from genmos.server.app import ServerSettings, create_server
+
+
+def _wait(pred, timeout=10.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_listen_events_and_region_request(server, client):
+    srv, _ = server
+    client.create_agent("l1", SMALL_YAML)
+    stream = client.listen_server("l1")
+    events = []
+    done = threading.Event()
+
+    def consume():
+        events.extend(stream)  # appends each event as it arrives
+        done.set()
+
+    threading.Thread(target=consume, daemon=True).start()
+    assert _wait(lambda: len(events) >= 2)
+    assert [e.type for e in events[:2]] == ["status", "request_update_search_region"]
+    assert events[0].state == "created" and events[0].time_s > 1.6e9
+    client.update_search_region("l1", scene_cloud(), START)
+    assert _wait(lambda: any(e.state == "ready" for e in events))
+    srv.registry.request_region_update("l1", "view graph exhausted")
+    assert _wait(lambda: any(e.message == "view graph exhausted" for e in events))
+    assert events[-1].type == "request_update_search_region"
+    client.delete_agent("l1")  # the stream ends with agent_deleted
+    assert done.wait(10)
+    assert events[-1].type == "agent_deleted"
+    assert _wait(lambda: srv.registry.num_streams == 0)
+
+
+def test_disconnect_ends_stream_and_cycles_leave_server_responsive(server, client):
+    srv, port = server
+    client.create_agent("l2", SMALL_YAML)
+    for _ in range(10):
+        with GenMOSClient(f"127.0.0.1:{port}") as other:
+            stream = other.listen_server("l2")
+            first = next(iter(stream))
+            assert first.type == "status"
+            assert _wait(lambda: srv.registry.num_streams == 1)
+        # closing the channel is a client going away
+        assert _wait(lambda: srv.registry.num_streams == 0), "stream outlived its client"
+    for _ in range(3):  # cancel() also ends it
+        stream = client.listen_server("l2")
+        it = iter(stream)
+        next(it)
+        stream.cancel()
+        assert list(it) == []
+    assert _wait(lambda: srv.registry.num_streams == 0)
+    # still responsive: every worker is free
+    assert client.create_agent("l3", SMALL_YAML) == ["cup", "book"]
+    assert client.update_search_region("l2", scene_cloud(), START).created
+
+
+def test_listen_stream_limit():
+    srv, port = create_server(ServerSettings(port=0, max_workers=4, max_listen_streams=1, listen_poll_s=0.1))
+    try:
+        with GenMOSClient(f"127.0.0.1:{port}") as c:
+            c.create_agent("x", SMALL_YAML)
+            s1 = c.listen_server("x")
+            next(iter(s1))
+            from genmos.client.errors import ResourceExhaustedError
+
+            with pytest.raises(ResourceExhaustedError, match="ListenServer"):
+                next(iter(c.listen_server("x")))
+            s1.cancel()
+            assert _wait(lambda: srv.registry.num_streams == 0)
+            assert next(iter(c.listen_server("x"))).type == "status"
+    finally:
+        srv.stop(0)
+
+
+def test_health_not_serving_until_ready():
+    srv, port = create_server(ServerSettings(port=0), ready=False)
+    try:
+        with grpc.insecure_channel(f"127.0.0.1:{port}") as ch:
+            stub = health_pb2_grpc.HealthStub(ch)
+            for name in ("", "genmos.v1.GenMOS"):
+                resp = stub.Check(health_pb2.HealthCheckRequest(service=name), timeout=5)
+                assert resp.status == health_pb2.HealthCheckResponse.NOT_SERVING
+            srv.set_serving(True)
+            resp = stub.Check(health_pb2.HealthCheckRequest(service="genmos.v1.GenMOS"), timeout=5)
+            assert resp.status == health_pb2.HealthCheckResponse.SERVING
+    finally:
+        srv.stop(0)
+
+
+def test_health_serving_and_reflection(server):
+    _, port = server
+    with grpc.insecure_channel(f"127.0.0.1:{port}") as ch:
+        resp = health_pb2_grpc.HealthStub(ch).Check(health_pb2.HealthCheckRequest(service=""), timeout=5)
+        assert resp.status == health_pb2.HealthCheckResponse.SERVING
+        db = ProtoReflectionDescriptorDatabase(ch)
+        services = set(db.get_services())
+        assert {"genmos.v1.GenMOS", "grpc.health.v1.Health"} <= services
+        fd = db.FindFileContainingSymbol("genmos.v1.GenMOS")
+        assert fd.name == "genmos/v1/genmos_service.proto"
+        assert "PlanAction" in [m.name for m in fd.service[0].method]
+
+
+def test_stop_ends_streams_and_refuses_calls():
+    srv, port = create_server(ServerSettings(port=0, listen_poll_s=0.1))
+    c = GenMOSClient(f"127.0.0.1:{port}", timeout=5)
+    c.create_agent("s", SMALL_YAML)
+    events = []
+
+    def consume():
+        events.extend(c.listen_server("s"))
+
+    t = threading.Thread(target=consume, daemon=True)
+    t.start()
+    assert _wait(lambda: len(events) >= 1)
+    srv.stop(1.0)
+    t.join(10)
+    assert not t.is_alive() and events[-1].type == "agent_deleted"
+    from genmos.client.errors import UnavailableError
+
+    with pytest.raises(UnavailableError):
+        c.get_robot_belief("s")
+    c.close()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_genmos_serve_stops_gracefully_on_signal(sig):
+    root = Path(__file__).resolve().parents[2]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "genmos.cli", "serve", "--port", "0"],
+        cwd=root, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    try:
+        port = None
+        for line in proc.stderr:
+            m = re.search(r"listening on 127\.0\.0\.1:(\d+)", line)
+            if m:
+                port = int(m.group(1))
+                break
+        assert port
+        with GenMOSClient(f"127.0.0.1:{port}", timeout=5) as c:
+            c.create_agent("sig", SMALL_YAML)
+            with pytest.raises(NotFoundError):
+                c.get_robot_belief("nobody")
+        proc.send_signal(sig)
+        assert proc.wait(timeout=20) == 0
+        rest = proc.stderr.read()
+        assert "stopped" in rest
+        # one log line per RPC: robot, method, status, ms
+        assert re.search(r"rpc robot=sig method=CreateAgent status=OK ms=\d", rest)
+        assert re.search(r"rpc robot=nobody method=GetRobotBelief status=NOT_FOUND ms=\d", rest)
+    finally:
+        if proc.poll() is None:
+            proc.kill()

@@ -574,7 +574,11 @@ class SearchAgent:
         self.last_detected = detected
         self.last_find_newly = len(self._found - prev_found)
         if obs:
-            keys = np.unique(np.concatenate([o.keys for o in obs.values()]), axis=0)
+            # union of the objects' visible voxels, unique on flat indices (np.unique axis=0 is ~20x slower)
+            size = self.region.octree_size
+            flat = np.unique(np.concatenate([(o.keys[:, 0] * size + o.keys[:, 1]) * size + o.keys[:, 2]
+                                             for o in obs.values()]))
+            keys = np.stack([flat // (size * size), (flat // size) % size, flat % size], axis=1)
         else:
             keys = np.zeros((0, 3), dtype=np.int64)
         visible_world = self.region.grid_to_world(keys) if keys.shape[0] else np.zeros((0, 3))

@@ -173,13 +173,11 @@ class POUCTPlanner:
         self._pouct(1, -1.0).update(pa, action, observation)
 
 
-class GreedyPlanner:
-    """Find when an unfound target was detected in the last observation (and the last
-    action was not an unsuccessful Find); else step along the shortest graph path toward
-    the node nearest the highest-belief cell of the unfound targets (preferring nodes that
-    see that cell); if already there, move to a neighbour that sees it, else the nearest."""
+class _BaselinePlanner:
+    """Shared part of the baselines: Find when an unfound target was detected in the last
+    observation (and the last action was not an unsuccessful Find); else ``_move(agent)``."""
 
-    name = "greedy"
+    name = ""
 
     def __init__(self, config: PlannerConfig, rng: np.random.Generator):
         self.config = config
@@ -193,15 +191,30 @@ class GreedyPlanner:
     def plan(self, agent, cancel: Callable[[], bool] | None = None) -> MosAction:
         _check_not_done(agent)
         start = time.perf_counter()
-        action = self._choose(agent)
+        if agent.last_detected & ~agent.found_mask and not self._last_find_failed:
+            action = FIND
+        else:
+            action = self._move(agent)
         self.last_stats = {"num_sims": 0, "planning_time_s": time.perf_counter() - start, "max_depth": 1}
         return action
 
-    def _choose(self, agent) -> MosAction:
+    def _move(self, agent) -> MosAction:
+        raise NotImplementedError
+
+    def update(self, agent, action: MosAction, observation: MosObservation) -> None:
+        self._last_find_failed = bool(action is not None and action.is_find and agent.last_find_newly == 0)
+
+
+class GreedyPlanner(_BaselinePlanner):
+    """Find on detection (see ``_BaselinePlanner``); else step along the shortest graph path
+    toward the node nearest the highest-belief cell of the unfound targets (preferring nodes
+    that see that cell); if already there, move to a neighbour that sees it, else the nearest."""
+
+    name = "greedy"
+
+    def _move(self, agent) -> MosAction:
         p: SearchProblem = agent.problem
         node = agent.robot_node
-        if agent.last_detected & ~agent.found_mask and not self._last_find_failed:
-            return FIND
         cell = _best_cell(agent)
         if cell < 0 or p.num_nodes == 1:
             return p.moves[node]
@@ -219,39 +232,16 @@ class GreedyPlanner:
             return p.moves[goal]
         return p.moves[_next_hop(p, node, goal)]
 
-    def update(self, agent, action: MosAction, observation: MosObservation) -> None:
-        self._last_find_failed = bool(action is not None and action.is_find and agent.last_find_newly == 0)
 
-
-class RandomPlanner:
-    """Find when an unfound target was detected in the last observation (and the last
-    action was not an unsuccessful Find); else a uniformly random legal Move."""
+class RandomPlanner(_BaselinePlanner):
+    """Find on detection (see ``_BaselinePlanner``); else a uniformly random legal Move
+    (stay or a graph neighbour)."""
 
     name = "random"
 
-    def __init__(self, config: PlannerConfig, rng: np.random.Generator):
-        self.config = config
-        self._rnd = random.Random(int(rng.integers(2**63)))
-        self._last_find_failed = False
-        self.last_stats = {"num_sims": 0, "planning_time_s": 0.0, "max_depth": 0}
-
-    def reset(self) -> None:
-        self._last_find_failed = False
-
-    def plan(self, agent, cancel: Callable[[], bool] | None = None) -> MosAction:
-        _check_not_done(agent)
-        start = time.perf_counter()
-        p: SearchProblem = agent.problem
-        if agent.last_detected & ~agent.found_mask and not self._last_find_failed:
-            action = FIND
-        else:
-            moves = p.actions[agent.robot_node][1:]
-            action = moves[int(self._rnd.random() * len(moves))]
-        self.last_stats = {"num_sims": 0, "planning_time_s": time.perf_counter() - start, "max_depth": 1}
-        return action
-
-    def update(self, agent, action: MosAction, observation: MosObservation) -> None:
-        self._last_find_failed = bool(action is not None and action.is_find and agent.last_find_newly == 0)
+    def _move(self, agent) -> MosAction:
+        moves = agent.problem.actions[agent.robot_node][1:]
+        return moves[int(self._rnd.random() * len(moves))]
 
 
 def _best_cell(agent) -> int:

@@ -1,0 +1,101 @@
+"""``genmos sim``: simulated search trials against a GenMOS server.
+
+Without ``--server`` a server is started in this process on a free loopback
+port. Without ``--config`` the agent config is derived from the scene
+(:mod:`genmos.sim.agent_config`). Trial k uses seed S + k. Prints one JSON
+object per trial (stdout, and ``--json OUT`` as JSON lines) and a summary table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from genmos.sim.agent_config import PLANNERS, PRIORS
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scene", required=True, type=Path, help="scene YAML (format version 1)")
+    p.add_argument("--config", type=Path, default=None, help="agent config YAML (default: derived from the scene)")
+    p.add_argument("--planner", choices=PLANNERS, default="pouct")
+    p.add_argument("--prior", choices=PRIORS, default="occupancy")
+    p.add_argument("--trials", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0, help="trial k uses seed S + k")
+    p.add_argument("--server", default=None, help="address host:port of a running server (default: in-process)")
+    p.add_argument("--json", type=Path, default=None, dest="json_out", help="write one JSON object per trial here")
+    p.add_argument("--res", type=float, default=0.1, help="ground resolution of the derived config, m")
+    p.add_argument("--octree-size", type=int, default=None, help="octree cells per side (default: cover the region)")
+    p.add_argument("--planning-time", type=float, default=None, help="POUCT time per PlanAction, s")
+    p.add_argument("--num-sims", type=int, default=None, help="POUCT simulations per PlanAction (overrides time)")
+    p.add_argument("--max-steps", type=int, default=200, help="actions per trial at most")
+    p.add_argument("--depth-cloud", action="store_true", help="send the depth camera's points with each observation")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no per-trial JSON on stdout")
+
+
+def planner_params(args) -> dict:
+    out = {}
+    if getattr(args, "planning_time", None) is not None:
+        out["planning_time"] = args.planning_time
+    if getattr(args, "num_sims", None) is not None:
+        out["num_sims"] = args.num_sims
+    return out
+
+
+def run_trials(client, scene, spec, seeds, label: str, progress: bool = True, emit=None) -> list[dict]:
+    """Run one trial per seed with a progress bar (stderr); ``emit(record)`` after each trial."""
+    from tqdm import tqdm
+
+    from genmos.sim.trial import run_trial
+
+    records = []
+    bar = tqdm(total=len(seeds), desc=label, unit="trial", disable=not progress, file=sys.stderr, leave=True)
+    try:
+        for k, seed in enumerate(seeds):
+            def status(robot, *_args, seed=seed, **_kw):
+                bar.set_postfix_str(refresh=False, s=f"seed {seed} found {len(robot.found)}/{len(scene.objects)} "
+                                    f"moves {len(robot.trajectory) - 1} motion {robot.motion_time_s:.0f}s")
+
+            out = run_trial(client, scene, spec, seed=seed, trial=k, robot_id=f"sim-{scene.name}-{spec.planner}-{spec.prior}-{seed}".replace(" ", "_"),
+                            on_step=status)
+            records.append(out.record)
+            if emit is not None:
+                emit(out.record)
+            bar.update(1)
+    finally:
+        bar.close()
+    return records
+
+
+def run(args) -> int:
+    from genmos.sim.scene import load_scene
+    from genmos.sim.trial import TrialSpec, connect, format_table
+
+    scene = load_scene(args.scene)
+    spec = TrialSpec(planner=args.planner, prior=args.prior, res=args.res, octree_size=args.octree_size,
+                     planner_params=planner_params(args), max_steps=args.max_steps, depth_cloud=args.depth_cloud,
+                     config_yaml=args.config.read_text() if args.config else None)
+    seeds = [args.seed + k for k in range(args.trials)]
+    out_file = None
+    if args.json_out:
+        args.json_out.parent.mkdir(parents=True, exist_ok=True)
+        out_file = args.json_out.open("w")
+
+    def emit(rec):
+        line = json.dumps(rec)
+        if out_file:
+            out_file.write(line + "\n")
+            out_file.flush()
+        if not args.quiet:
+            print(line, flush=True)
+
+    try:
+        with connect(args.server) as (client, _address):
+            label = f"{scene.name} {args.planner} {args.prior}"
+            records = run_trials(client, scene, spec, seeds, label, progress=not args.quiet, emit=emit)
+    finally:
+        if out_file:
+            out_file.close()
+    print(format_table([(label, records)]))
+    return 0

@@ -126,7 +126,10 @@ def build_observations(
 ) -> dict[str, VolumetricObservation]:
     """One VolumetricObservation per object id in ``cameras`` (the object's detector camera).
 
-    Visibility is computed once per distinct camera. Raises UnknownObjectError
+    Visibility is computed once per distinct camera. A label-only detection labels
+    every visible voxel; a box detection labels the visible voxels its box overlaps
+    and also the frustum voxels it overlaps that the occupancy calls occluded (the
+    detection itself shows they were seen). Raises UnknownObjectError
     (label not in ``cameras``), InvalidInputError / InvalidPoseError before any work.
     """
     dets = list(detections)
@@ -146,13 +149,20 @@ def build_observations(
             seen[cam] = cam.visible_keys(region, occupancy, pose7, occlusion=occlusion)
         vis, occ = seen[cam]
         labeled = np.zeros(vis.shape[0], dtype=bool)
-        for d in dets:
-            if d.label != obj_id:
-                continue
-            if not d.has_box:
-                labeled[:] = True
-                break
-            labeled |= box_overlap(region, vis, d)
+        mine = [d for d in dets if d.label == obj_id]
+        if any(not d.has_box for d in mine):
+            labeled[:] = True
+        else:
+            # A box detection proves a line of sight to the box: the frustum voxels it overlaps are
+            # labeled even where the occupancy model calls them occluded (partly hidden objects).
+            seen_occ = np.zeros(occ.shape[0], dtype=bool)
+            for d in mine:
+                labeled |= box_overlap(region, vis, d)
+                seen_occ |= box_overlap(region, occ, d)
+            if seen_occ.any():
+                vis = np.concatenate([vis, occ[seen_occ]])
+                labeled = np.concatenate([labeled, np.ones(int(seen_occ.sum()), dtype=bool)])
+                occ = occ[~seen_occ]
         out[obj_id] = VolumetricObservation(keys=vis, labeled=labeled, occluded=occ)
     return out
 

@@ -223,6 +223,10 @@ class SearchAgent:
         self.problem: SearchProblem | None = None
         self._vis_cache: dict[tuple, bytearray] = {}
         self._vis_version = self.occupancy.version
+        # cells a box detection labeled from a node position: a detection proves the line of sight
+        # even where the occupancy model calls the cell occluded (a partly hidden object)
+        self._proven: dict[tuple, np.ndarray] = {}
+        self._last_labeled: dict[str, np.ndarray] = {}
         self._graph_version = -1
         self.last_detected = 0
         self.last_find_newly = 0
@@ -310,18 +314,45 @@ class SearchAgent:
         self._covered_at_sampling = None
         self.graph_resamples += 1
 
+    @staticmethod
+    def _position_key(position_world: np.ndarray) -> tuple:
+        return tuple(np.round(position_world, 5).tolist())
+
     def _visibility(self, position_world: np.ndarray) -> bytearray:
+        """Cells visible from ``position_world`` (cached per position and occupancy version),
+        plus the cells detections have proven visible from there."""
         if self.occupancy.version != self._vis_version:
             self._vis_cache.clear()
             self._vis_version = self.occupancy.version
-        key = tuple(np.round(position_world, 5).tolist())
+        key = self._position_key(position_world)
         v = self._vis_cache.get(key)
         if v is None:
             far = max(c.far for c in self.cameras.values())
             v = self._vis_cache[key] = node_visibility(
                 self.region, self.occupancy, position_world, far, occlusion=self._plan_occlusion()
             )
+            if key in self._proven:
+                np.frombuffer(v, dtype=np.uint8)[self._proven[key]] = 1
         return v
+
+    def _prove_visible(self, flat_cells: np.ndarray) -> None:
+        """Mark ``flat_cells`` (labeled by a detection at the current pose) visible from the graph
+        node the robot is at, in the cached visibility the planning model reads."""
+        tol = max(self.region.res, 0.5 * self.config.view_graph.sep)
+        node = self.graph.nearest_node(self._pose[:3], tol)
+        if node is None:
+            return
+        pos = self.graph.positions_world[node]
+        key = self._position_key(pos)
+        prev = self._proven.get(key)
+        self._proven[key] = flat_cells if prev is None else np.union1d(prev, flat_cells)
+        v = self._visibility(pos)
+        arr = np.frombuffer(v, dtype=np.uint8)
+        if not arr[flat_cells].all():
+            arr[flat_cells] = 1
+            if self.problem is not None:  # derived caches of the planning model
+                self.problem.__dict__.pop("_node_keys", None)
+                self.problem.__dict__.pop("_union_keys", None)
 
     def prepare_planning(self) -> None:
         """Resample the graph if needed, locate the robot on it, build the SearchProblem."""
@@ -498,6 +529,11 @@ class SearchAgent:
             vis, _ = self.cameras[oid].visible_keys(
                 self.region, self.occupancy, self._pose, occlusion=self.occlusion[oid]
             )
+            labeled = self._last_labeled.get(oid)  # seen by the last detection, occluded or not
+            if labeled is not None:
+                S = self.region.octree_size
+                flat = np.union1d((vis[:, 0] * S + vis[:, 1]) * S + vis[:, 2], labeled)
+                vis = np.stack(np.unravel_index(flat, (S, S, S)), axis=1)
             if vis.shape[0] == 0:
                 masses[oid] = 0.0
                 continue
@@ -573,6 +609,15 @@ class SearchAgent:
                 detected |= 1 << self._index[oid]
         self.last_detected = detected
         self.last_find_newly = len(self._found - prev_found)
+        size = self.region.octree_size
+        self._last_labeled = {}
+        for oid, o in obs.items():
+            if o.num_labeled:
+                k = o.keys[o.labeled]
+                self._last_labeled[oid] = (k[:, 0] * size + k[:, 1]) * size + k[:, 2]
+        labeled = [f for oid, f in self._last_labeled.items() if oid not in self._found]
+        if labeled:
+            self._prove_visible(np.unique(np.concatenate(labeled)))
         if obs:
             # union of the objects' visible voxels, unique on flat indices (np.unique axis=0 is ~20x slower)
             size = self.region.octree_size

@@ -51,12 +51,24 @@ def test_box_labels_overlapping_visible_voxels(region, wall):
     assert cup.num_visible + cup.occluded.shape[0] == CAM.frustum_keys(region, POSE).shape[0]
 
 
-def test_box_behind_wall_labels_nothing(region, wall):
+def test_box_behind_wall_is_labeled_as_seen(region, wall):
+    # The occupancy calls the box's voxels occluded, but a box detection proves a line of sight
+    # to it (a partly hidden object): its frustum voxels are labeled and leave the occluded set.
     det = Detection("cup", box_center=(1.4, 0.0, 1.2), box_size=(0.2, 0.2, 0.2))
+    hidden = build_observations(region, wall, {"cup": CAM}, POSE, [])["cup"]
+    box_keys = {(i, j, k) for i in (29, 30) for j in (15, 16) for k in (15, 16)}
+    assert as_set(hidden.occluded) >= box_keys
     obs = build_observations(region, wall, {"cup": CAM}, POSE, [det])["cup"]
-    assert obs.num_labeled == 0
-    assert as_set(obs.occluded) >= {(29, 15, 15), (30, 16, 16)}
-    # without occlusion the same box is labeled
+    assert obs.num_labeled == 8
+    assert as_set(obs.keys[obs.labeled]) == box_keys
+    assert not (as_set(obs.occluded) & box_keys)
+    assert as_set(obs.occluded) == as_set(hidden.occluded) - box_keys
+    # the free visible voxels are the same as without the detection
+    assert as_set(obs.keys[~obs.labeled]) == as_set(hidden.keys)
+    # a label-only detection labels only what is visible
+    lo = build_observations(region, wall, {"cup": CAM}, POSE, [Detection("cup")])["cup"]
+    assert lo.num_labeled == hidden.num_visible and not (as_set(lo.keys) & box_keys)
+    # without occlusion the same box is labeled among the visible voxels
     obs2 = build_observations(region, wall, {"cup": CAM}, POSE, [det], occlusion=False)["cup"]
     assert obs2.num_labeled == 8
 

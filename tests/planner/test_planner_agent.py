@@ -162,9 +162,34 @@ def test_detector_occlusion_setting(occlusion):
     start = np.array([0.8, -0.8, 1.0])
     pose = look_pose(start, hidden)
     a = make_agent(cfg, pose=pose)
-    s = a.update(pose, [Detection("cup", box_center=hidden, box_size=(0.1, 0.1, 0.1))])
-    assert (s.num_labeled["cup"] > 0) == (not occlusion)
+    key = a.region.world_to_grid(np.array([hidden]))[0]
+    before = a.beliefs["cup"].prob(key)[0]
+    s = a.update(pose, [])  # nothing detected: the hidden cell is FREE only if it counts as seen
+    assert s.num_visible > 0
+    after = a.beliefs["cup"].prob(key)[0]
+    assert (after < before) == (not occlusion)
+    a.set_planner(PlannerConfig(num_sims=10))
+    a.prepare_planning()
+    cell = int(a.problem.flat(key)[0])
+    assert bool(a.problem.visibility[0][cell]) == (not occlusion)
+
+
+def test_box_detection_proves_visibility_for_planning():
+    # A box detection behind the board (occluded in the occupancy model) labels its voxels and
+    # makes them visible from the robot's node in the planning model, so Find can succeed there.
+    cfg = two_tables_config("uniform")
+    hidden = (-0.4, -0.8, 0.3)
+    start = np.array([0.8, -0.8, 1.0])
+    pose = look_pose(start, hidden)
+    a = make_agent(cfg, pose=pose)
     a.set_planner(PlannerConfig(num_sims=10))
     a.prepare_planning()
     cell = int(a.problem.flat(a.region.world_to_grid(np.array([hidden]))[0])[0])
-    assert bool(a.problem.visibility[0][cell]) == (not occlusion)
+    assert not a.problem.visibility[a.robot_node][cell]
+    s = a.update(pose, [Detection("cup", box_center=hidden, box_size=(0.1, 0.1, 0.1))])
+    assert s.num_labeled["cup"] > 0
+    a.prepare_planning()
+    assert a.problem.visibility[a.robot_node][cell]
+    assert a.beliefs["cup"].prob(a.region.world_to_grid(np.array([hidden]))[0])[0] > 0.1
+
+

@@ -27,7 +27,9 @@ def test_small_room_targets_found(client, seed):
     assert rec["success"], rec
     assert rec["found"] == ["cup", "toy"] and rec["num_objects"] == 2
     assert rec["total_time_s"] <= scene.budget_s
-    assert rec["total_time_s"] >= out.robot.motion_time_s > 0
+    # total = planning + update + motion (motion may be 0: both targets can be in view from the start)
+    assert rec["total_time_s"] >= rec["planning_time_s"] + out.robot.motion_time_s
+    assert rec["planning_time_s"] > 0 and rec["steps"] >= 1
     assert rec["path_length_m"] == pytest.approx(out.robot.path_length_m, abs=1e-3)
     assert out.robot.found and set(out.robot.found) == {"cup", "toy"}  # ground truth agrees
     json.dumps(rec)

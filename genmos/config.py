@@ -9,7 +9,7 @@ Parameters"). Load with :func:`load_agent_config` (YAML text or a dict).
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -93,7 +93,7 @@ class GroundtruthPrior(_Strict):
 
 
 Prior = Annotated[
-    Union[UniformPrior, OccupancyPrior, BoxesPrior, GroundtruthPrior], Field(discriminator="type")
+    UniformPrior | OccupancyPrior | BoxesPrior | GroundtruthPrior, Field(discriminator="type")
 ]
 
 
@@ -128,7 +128,7 @@ class DetectorConfig(_Strict):
     )
 
     @model_validator(mode="after")
-    def _check(self) -> "DetectorConfig":
+    def _check(self) -> DetectorConfig:
         if self.far <= self.near:
             raise ValueError(f"far ({self.far}) must be greater than near ({self.near})")
         has_ab = self.alpha is not None or self.beta is not None
@@ -162,7 +162,7 @@ class ViewGraphConfig(_Strict):
     reach_max: Vec3 | None = Field(None, description="reachable box max corner for the camera, world m")
 
     @model_validator(mode="after")
-    def _check(self) -> "ViewGraphConfig":
+    def _check(self) -> ViewGraphConfig:
         if self.min_degree > self.max_degree:
             raise ValueError(f"min_degree ({self.min_degree}) > max_degree ({self.max_degree})")
         if (self.reach_min is None) != (self.reach_max is None):
@@ -211,7 +211,7 @@ class AgentConfig(_Strict):
     seed: int = Field(0, ge=0, description="seed of the agent's numpy Generator")
 
     @model_validator(mode="after")
-    def _check(self) -> "AgentConfig":
+    def _check(self) -> AgentConfig:
         ids = [o.id for o in self.objects]
         if len(set(ids)) != len(ids):
             raise ValueError(f"object ids must be unique, got {ids}")

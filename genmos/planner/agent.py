@@ -29,6 +29,7 @@ there), with its most probable visible cell as the location.
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -58,6 +59,8 @@ from genmos.planner.pomdp import (
     detection_probability,
 )
 from genmos.planner.view_graph import ViewGraph, node_visibility, sample_view_graph
+
+_log = logging.getLogger(__name__)
 
 _TV_RESET = 0.3  # reset the POUCT tree when the coarse belief moved by more than this (total variation)
 _RESET_LEVEL = 2
@@ -595,8 +598,10 @@ class SearchAgent:
             try:
                 apply_observation(self.beliefs[oid], o, a, b)
             except InvalidInputError:
-                # the update would zero the belief (a contradiction): keep the prior belief
-                pass
+                # the update would zero the belief (a contradiction, e.g. beta = 0 and a missed
+                # detection of a target believed in view): keep this object's belief as it was
+                _log.warning("observation contradicts every location of %r (alpha %g, beta %g): "
+                             "its belief is left unchanged", oid, a, b)
         prev_found = set(self._found)
         self._found.update(found_new)
         self._pose = pose

@@ -21,7 +21,7 @@ Quat = tuple[float, float, float, float]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # NaN/inf name their key
 
 
 def _positive_vec3(v: Vec3, name: str) -> Vec3:

@@ -90,3 +90,19 @@ def test_planner_overrides_validate():
         load_planner_config(base, {"discount": 2.0})
     with pytest.raises(InvalidConfigError, match="unknown key"):
         load_planner_config(base, {"warp": 9})
+
+
+@pytest.mark.parametrize(
+    "data, key",
+    [
+        ({"search_region": {"center": [float("nan"), 0.0, 0.0]}}, "search_region.center"),
+        ({"view_graph": {"reach_min": [float("nan"), 0, 0], "reach_max": [1, 1, 1]}}, "view_graph.reach_min"),
+        ({"reward": {"step_cost": float("inf")}}, "reward.step_cost"),
+        ({"detectors": {"a": {"far": float("inf")}}}, "detectors.a.far"),
+        ({"objects": [{"id": "a", "prior": {"type": "groundtruth", "position": [0, float("nan"), 0]}}]},
+         "objects.0.prior.groundtruth.position"),
+    ],
+)
+def test_nan_and_inf_values_are_rejected_naming_the_key(data, key):
+    with pytest.raises(InvalidConfigError, match=key.replace(".", r"\.")):
+        load_agent_config({"objects": [{"id": "a"}], **data})

@@ -234,7 +234,15 @@ class OctreeBelief:
         kt = np.ascontiguousarray(k.T)  # (3, N): per-axis reductions are much faster contiguous
         lin = (kt[0] * S + kt[1]) * S + kt[2]
         fmax = float(f.max())
-        if fmax > 1.0 and self.normalizer * fmax > 2.0 ** (2 * _LOG2_HI):
+        force = fmax > 1.0 and self.normalizer * fmax > 2.0 ** (2 * _LOG2_HI)
+        if not force and self.normalizer < 1.0:
+            # small factors on a small root could underflow to 0 (a valid update rejected as
+            # "zero mass"): bring the root to [1, 2) first, as for large factors
+            pos = f[f > 0]
+            force = bool(pos.size) and self.normalizer * float(pos.min()) < 2.0 ** (-2 * _LOG2_HI)
+        backup = None
+        if force:  # rare: keep the exact pre-update pyramid in case the update is rejected
+            backup = (self._log2_scale, [a.copy() for a in self.levels])
             self._rescale(force=True)
         ground = self.levels[0].reshape(-1)  # a view: levels are C-contiguous
         # saved: what to restore if the mass would vanish (duplicate keys share one old value)
@@ -264,6 +272,11 @@ class OctreeBelief:
                 flat = par.reshape(-1)
                 saved.append((lev, plin, flat[plin].copy()))
                 flat[plin] = self._child_sums(lev, pk)
+        if not self.normalizer > 0 and backup is not None:
+            self._log2_scale, self.levels = backup
+            raise InvalidInputError(
+                "update would make the total belief mass zero; belief left unchanged"
+            )
         if not self.normalizer > 0:
             for lev, idx, old in reversed(saved):
                 if isinstance(idx, tuple):

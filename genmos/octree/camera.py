@@ -151,5 +151,47 @@ class FrustumCamera:
             )  # the camera's own cell never occludes (e.g. robot points)
             cam_lin = (ck[0] * S + ck[1]) * S + ck[2] if ((ck >= 0) & (ck < S)).all() else -1
             hit_owner = owner[prim]
-            blocked[blocked] = (hit_owner != lin) & (hit_owner != cam_lin)
+            from_cam = (hit_owner == cam_lin) & (hit_owner != lin)
+            blocked[blocked] = (hit_owner != lin) & ~from_cam
+            if from_cam.any():
+                # the first hit is a face of the camera's own (occupied) cell: cast these rays again
+                # from just past it, or everything behind that cell would count as visible
+                idx = np.flatnonzero(t < 1.0 - _T_EPS)[from_cam]
+                blocked[idx] = _blocked_past_cell(
+                    scene, owner, rays[idx].astype(np.float64), t[idx].astype(np.float64),
+                    lin[from_cam], cam_lin,
+                )
         return keys[~blocked], keys[blocked]
+
+
+def _blocked_past_cell(scene, owner, rays, t_hit, lin, cam_lin, max_iter: int = 4) -> np.ndarray:
+    """bool (R,): rays (origin, origin -> voxel center) whose first hit ``t_hit`` is a face of the
+    camera cell ``cam_lin``: are they blocked further on by an occupied voxel other than their own
+    (``lin``) and the camera cell? Re-cast from just past each camera-cell face (a convex cell is left
+    after at most two faces, e.g. a camera exactly on a cell face)."""
+    import open3d as o3d
+
+    out = np.zeros(rays.shape[0], dtype=bool)
+    todo = np.arange(rays.shape[0])
+    o, d, t = rays[:, :3].copy(), rays[:, 3:].copy(), t_hit.copy()
+    center = o + d
+    for _ in range(max_iter):
+        o = o + (t + 1e-3 / np.linalg.norm(d, axis=1))[:, None] * d
+        d_new = center - o
+        ahead = (d_new * d).sum(axis=1) > 0  # the restart point is still before the voxel center
+        todo, o, d, center, lin = todo[ahead], o[ahead], d_new[ahead], center[ahead], lin[ahead]
+        if todo.size == 0:
+            break
+        r = np.empty((todo.size, 6), dtype=np.float32)
+        r[:, :3], r[:, 3:] = o, d
+        hit = scene.cast_rays(o3d.core.Tensor(r))
+        t = hit["t_hit"].numpy().astype(np.float64)
+        before = t < 1.0 - _T_EPS
+        ow = np.full(todo.size, -2, dtype=np.int64)
+        ow[before] = owner[hit["primitive_ids"].numpy()[before].astype(np.int64)]
+        out[todo] = before & (ow != lin) & (ow != cam_lin)
+        again = before & (ow == cam_lin)
+        todo, o, d, center, lin, t = todo[again], o[again], d[again], center[again], lin[again], t[again]
+        if todo.size == 0:
+            break
+    return out

@@ -226,6 +226,7 @@ class SearchAgent:
         self.problem: SearchProblem | None = None
         self._vis_cache: dict[tuple, bytearray] = {}
         self._vis_version = self.occupancy.version
+        self._problem_version = -1  # occupancy version the SearchProblem's visibility was computed for
         # cells a box detection labeled from a node position: a detection proves the line of sight
         # even where the occupancy model calls the cell occluded (a partly hidden object)
         self._proven: dict[tuple, np.ndarray] = {}
@@ -376,12 +377,15 @@ class SearchAgent:
             self._resample_graph()
             node = 0
         self._robot_node = node
-        if self.problem is not None and self._vis_version != self.occupancy.version:
+        # not ``_vis_version``: an update's detection may already have refreshed the visibility
+        # cache for the new occupancy, while the problem still holds the old bytearrays
+        if self.problem is not None and self._problem_version != self.occupancy.version:
             self.problem = None
         if self.problem is None:
             tol_deg = None if self._planner_config is None else self._planner_config.find_facing_tol_deg
             import random as _random
 
+            self._problem_version = self.occupancy.version
             self.problem = SearchProblem(
                 self.region.octree_size,
                 self.graph.positions_grid.tolist(),

@@ -288,3 +288,33 @@ def test_sampling_with_uniforms_at_the_top_never_picks_a_zero_cell():
     b = OctreeBelief(4, values=values)
     keys = b.sample(10, rng=_AlmostOneRng())
     assert (keys == [1, 1, 0]).all()
+
+
+def test_tiny_factors_on_a_small_root_do_not_underflow():
+    # the root may sit anywhere in [2^-500, 2^500]; a factor of 1e-200 on every cell of a belief whose
+    # root is 2^-499 would underflow to zero mass unless the pyramid is rescaled first
+    b = OctreeBelief(8)
+    all_keys = np.argwhere(np.ones((8, 8, 8), dtype=bool))
+    b.update(all_keys, 2.0**-508)
+    assert b.normalizer == 2.0**-499
+    f = np.full(all_keys.shape[0], 1e-200)
+    f[0] = 3e-200
+    b.update(all_keys, f)
+    ref = np.ones(512)
+    ref[0] = 3.0
+    np.testing.assert_allclose(b.prob_grid(0).ravel(), ref / ref.sum(), rtol=1e-12, atol=0)
+    assert b.log_normalizer == pytest.approx(np.log(514.0) - 508 * np.log(2) - 200 * np.log(10), rel=1e-12)
+
+
+@pytest.mark.parametrize("factor", [2.0**900, 1e-200])
+def test_rejected_update_after_a_forced_rescale_leaves_state_bitwise(factor):
+    # a zero-mass update that also carries an extreme factor (on a zero cell) rescales first;
+    # the rejection must still restore the pyramid and scale exactly
+    values = np.zeros((4, 4, 4))
+    values[1, 2, 3] = 3.0
+    b = OctreeBelief(4, values=values)
+    b.update(np.array([[1, 2, 3]]), 2.0**480 if factor > 1 else 2.0**-480)
+    snap = snapshot(b)
+    with pytest.raises(InvalidInputError, match="zero"):
+        b.update(np.array([[1, 2, 3], [0, 0, 0]]), np.array([0.0, factor]))
+    assert_same_state(b, snap)

@@ -213,3 +213,16 @@ def test_points_in_the_camera_cell_do_not_blind_it():
     p = pose((0.05, 0.05, 0.05))
     vis, hidden = CAM.visible_keys(reg, occ, p)
     assert hidden.shape == (0, 3) and vis.shape[0] == CAM.frustum_keys(reg, p).shape[0]
+
+
+def test_points_in_the_camera_cell_do_not_disable_occlusion_behind():
+    # the camera's own occupied cell does not occlude, but a wall further along the rays still does
+    reg = SearchRegion((0.0, 0.0, 1.2), (3.2, 3.2, 2.4), 32, 0.1)
+    occ = OccupancyOctree(reg)
+    occ.insert_point_cloud(wall_world(1.0))
+    cam_pose = pose((-0.5, 0.05, 1.25))
+    vis_ref, hid_ref = CAM.visible_keys(reg, occ, cam_pose)
+    assert hid_ref.shape[0] > 0
+    occ.insert_point_cloud(np.array([[-0.48, 0.06, 1.22]]))  # e.g. the robot's gripper, same cell
+    vis, hidden = CAM.visible_keys(reg, occ, cam_pose)
+    assert as_set(vis) == as_set(vis_ref) and as_set(hidden) == as_set(hid_ref)

@@ -13,23 +13,41 @@ import json
 import sys
 from pathlib import Path
 
+from genmos.errors import InvalidConfigError
 from genmos.sim.agent_config import PLANNERS, PRIORS
+
+
+def _positive(kind):
+    """argparse type: a number of ``kind`` that must be > 0."""
+
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a {kind.__name__}: {text!r}") from None
+        if not v > 0:
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+        return v
+
+    parse.__name__ = f"positive {kind.__name__}"
+    return parse
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", required=True, type=Path, help="scene YAML (format version 1)")
     p.add_argument("--config", type=Path, default=None, help="agent config YAML (default: derived from the scene)")
     p.add_argument("--planner", choices=PLANNERS, default="pouct")
-    p.add_argument("--prior", choices=PRIORS, default="occupancy")
-    p.add_argument("--trials", type=int, default=1)
+    p.add_argument("--prior", choices=PRIORS, default=None,
+                   help="default: occupancy; with --config: the config's own priors unless given")
+    p.add_argument("--trials", type=_positive(int), default=1)
     p.add_argument("--seed", type=int, default=0, help="trial k uses seed S + k")
     p.add_argument("--server", default=None, help="address host:port of a running server (default: in-process)")
     p.add_argument("--json", type=Path, default=None, dest="json_out", help="write one JSON object per trial here")
-    p.add_argument("--res", type=float, default=0.1, help="ground resolution of the derived config, m")
-    p.add_argument("--octree-size", type=int, default=None, help="octree cells per side (default: cover the region)")
-    p.add_argument("--planning-time", type=float, default=None, help="POUCT time per PlanAction, s")
-    p.add_argument("--num-sims", type=int, default=None, help="POUCT simulations per PlanAction (overrides time)")
-    p.add_argument("--max-steps", type=int, default=200, help="actions per trial at most")
+    p.add_argument("--res", type=_positive(float), default=0.1, help="ground resolution of the derived config, m")
+    p.add_argument("--octree-size", type=_positive(int), default=None, help="octree cells per side (default: cover the region)")
+    p.add_argument("--planning-time", type=_positive(float), default=None, help="POUCT time per PlanAction, s")
+    p.add_argument("--num-sims", type=_positive(int), default=None, help="POUCT simulations per PlanAction (overrides time)")
+    p.add_argument("--max-steps", type=_positive(int), default=200, help="actions per trial at most")
     p.add_argument("--depth-cloud", action="store_true", help="send the depth camera's points with each observation")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no per-trial JSON on stdout")
 
@@ -73,7 +91,11 @@ def run(args) -> int:
     from genmos.sim.trial import TrialSpec, connect, format_table
 
     scene = load_scene(args.scene)
-    spec = TrialSpec(planner=args.planner, prior=args.prior, res=args.res, octree_size=args.octree_size,
+    if args.config is not None and not args.config.is_file():
+        raise InvalidConfigError(f"{args.config}: agent config file not found")
+    # --prior replaces the priors of a --config file only when given; the record names the prior used
+    prior = args.prior if args.prior is not None or args.config else "occupancy"
+    spec = TrialSpec(planner=args.planner, prior=prior, res=args.res, octree_size=args.octree_size,
                      planner_params=planner_params(args), max_steps=args.max_steps, depth_cloud=args.depth_cloud,
                      config_yaml=args.config.read_text() if args.config else None)
     seeds = [args.seed + k for k in range(args.trials)]
@@ -92,7 +114,7 @@ def run(args) -> int:
 
     try:
         with connect(args.server) as (client, _address):
-            label = f"{scene.name} {args.planner} {args.prior}"
+            label = f"{scene.name} {args.planner} {prior or 'config'}"
             records = run_trials(client, scene, spec, seeds, label, progress=not args.quiet, emit=emit)
     finally:
         if out_file:

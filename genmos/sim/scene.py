@@ -130,8 +130,13 @@ class _Ctx:
     def _walk(self, node: yaml.Node, path: tuple) -> None:
         self.lines.setdefault(path, node.start_mark.line + 1)
         if isinstance(node, yaml.MappingNode):
+            seen: set[str] = set()
             for k, v in node.value:
                 key = k.value if isinstance(k, yaml.ScalarNode) else str(k.value)
+                if key in seen:  # yaml.safe_load would silently keep the last one
+                    raise SceneError(f"{self.source}:{k.start_mark.line + 1}: {_path_str(path + (key,))}: "
+                                     "duplicate key")
+                seen.add(key)
                 self.lines[path + (key,)] = k.start_mark.line + 1
                 self._walk(v, path + (key,))
         elif isinstance(node, yaml.SequenceNode):
@@ -222,6 +227,8 @@ def _load_cloud(ctx: _Ctx, path_value: str, base: Path | None, key_path: tuple) 
         raise ctx.error(key_path, f"{p} must hold an (N, 3) array with N > 0, got shape {pts.shape}")
     pts = pts.astype(np.float32)
     pts = pts[np.isfinite(pts).all(axis=1)]
+    if len(pts) == 0:
+        raise ctx.error(key_path, f"{p} holds no finite points")
     return pts, p
 
 
@@ -293,7 +300,8 @@ def load_scene(source: str | Path, text: str | None = None) -> Scene:
         reach_min, reach_max = tuple(map(float, rmin)), tuple(map(float, rmax))
 
     obstacles: list[Obstacle] = []
-    raw_obs = data.get("obstacles") or []
+    raw_obs = data.get("obstacles")
+    raw_obs = [] if raw_obs is None else raw_obs
     if not isinstance(raw_obs, list):
         raise ctx.error(("obstacles",), "must be a list of boxes")
     for i, ob in enumerate(raw_obs):
@@ -344,6 +352,12 @@ def load_scene(source: str | Path, text: str | None = None) -> Scene:
             if ob["place"] not in ("surface", "free"):
                 raise ctx.error(p + ("place",), f"must be 'surface' or 'free', got {ob['place']!r}")
             spec = ObjectSpec(oid, osize, place=ob["place"])
+        fixed = [spec.position] if spec.position is not None else list(spec.positions or ())
+        for j, c in enumerate(fixed):
+            if np.any(np.asarray(c) < rmin - _EPS) or np.any(np.asarray(c) > rmax + _EPS):
+                key = p + (("position",) if spec.position is not None else ("positions", j))
+                raise ctx.error(key, f"{list(c)} is outside the search region (min {rmin.tolist()}, "
+                                     f"max {rmax.tolist()}): the target could never be found")
         objects.append(spec)
 
     det = _mapping(ctx, data.get("detector", {}), ("detector",), {"true_positive", "false_positive", "boxes", "occlusion"})
@@ -394,6 +408,19 @@ def _boxes_overlap(cmin: np.ndarray, cmax: np.ndarray, bmin: np.ndarray, bmax: n
     return ov.all(axis=2).any(axis=1)
 
 
+def _boxes_hold_points(cmin: np.ndarray, cmax: np.ndarray, pts: np.ndarray | None) -> np.ndarray:
+    """(C,) True where candidate box c holds a point of ``pts`` (sorted by x) strictly inside."""
+    out = np.zeros(len(cmin), dtype=bool)
+    if pts is None or len(pts) == 0:
+        return out
+    lo = np.searchsorted(pts[:, 0], cmin[:, 0] + 1e-6, side="left")
+    hi = np.searchsorted(pts[:, 0], cmax[:, 0] - 1e-6, side="right")
+    for c in np.flatnonzero(hi > lo):  # per candidate box (<= 256), vectorized over its x slice
+        seg = pts[lo[c]:hi[c], 1:]
+        out[c] = ((seg > cmin[c, 1:] + 1e-6) & (seg < cmax[c, 1:] - 1e-6)).all(axis=1).any()
+    return out
+
+
 def place_objects(scene: Scene, seed: int, trial: int = 0) -> dict[str, np.ndarray]:
     """True (3,) center of every object for one trial.
 
@@ -402,6 +429,7 @@ def place_objects(scene: Scene, seed: int, trial: int = 0) -> dict[str, np.ndarr
     chosen with probability proportional to its area - obstacle tops in the region and the
     floor - then a uniform spot on it) where the object rests without overlapping obstacles or
     earlier objects (rejection sampling); ``free`` = uniform in the region without overlap.
+    With an ``environment_cloud`` a drawn spot must also hold no cloud point (free space of the map).
     Raises SceneError if no valid spot is found.
     """
     rng = np.random.default_rng(seed)
@@ -411,6 +439,10 @@ def place_objects(scene: Scene, seed: int, trial: int = 0) -> dict[str, np.ndarr
     placed_max: list[np.ndarray] = []
     out: dict[str, np.ndarray] = {}
     surfaces = _support_surfaces(scene)
+    cloud = None
+    if scene.environment_cloud is not None:
+        cloud = np.asarray(scene.environment_cloud, dtype=np.float64)
+        cloud = cloud[np.argsort(cloud[:, 0], kind="stable")]
     # uniform over the support area that can hold the object: each surface weighted by its usable area
     usable = np.array([np.prod(np.clip(hi - lo, 0.0, None)) for lo, hi, _ in surfaces])
     weights = usable / usable.sum() if usable.sum() > 0 else None
@@ -439,6 +471,9 @@ def place_objects(scene: Scene, seed: int, trial: int = 0) -> dict[str, np.ndarr
                 ok &= ~_boxes_overlap(cand - half, cand + half, bmin, bmax)
                 if placed_min:
                     ok &= ~_boxes_overlap(cand - half, cand + half, np.array(placed_min), np.array(placed_max))
+                if cloud is not None and ok.any():
+                    idx = np.flatnonzero(ok)
+                    ok[idx] = ~_boxes_hold_points(cand[idx] - half, cand[idx] + half, cloud)
                 if ok.any():
                     c = cand[np.argmax(ok)]
                     break

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import yaml
 
+from genmos.config import load_agent_config
+from genmos.errors import InvalidConfigError
 from genmos.sim.agent_config import agent_config_yaml
 from genmos.sim.robot import SimRobot, SimWorld
 from genmos.sim.scene import Scene, place_objects
@@ -29,7 +31,7 @@ class TrialSpec:
     """What to run: planner ``pouct | greedy | random`` (+ PlannerConfig overrides), prior, resolution."""
 
     planner: str = "pouct"
-    prior: str = "occupancy"
+    prior: str | None = "occupancy"  # None only with ``config_yaml``: keep that config's priors
     res: float = 0.1
     octree_size: int | None = None
     planner_params: dict = field(default_factory=dict)
@@ -54,14 +56,35 @@ def _config_for(scene: Scene, positions: dict[str, np.ndarray], spec: TrialSpec,
     if spec.config_yaml is None:
         return agent_config_yaml(scene, positions, prior=spec.prior, res=spec.res, octree_size=spec.octree_size,
                                  planner=planner, seed=seed)
-    cfg = yaml.safe_load(spec.config_yaml)
+    try:
+        cfg = yaml.safe_load(spec.config_yaml)
+    except yaml.YAMLError as e:
+        raise InvalidConfigError(f"agent config: not valid YAML: {e}") from None
+    if not isinstance(cfg, dict):
+        raise InvalidConfigError(f"agent config: must be a mapping, got {type(cfg).__name__}")
     cfg["seed"] = int(seed)
-    cfg["planner"] = {**cfg.get("planner", {}), **planner}
+    cfg["planner"] = {**(cfg.get("planner") or {}), **planner}
     if spec.prior == "groundtruth":
         for ob in cfg.get("objects", []):
             if ob.get("id") in positions:
                 ob["prior"] = {"type": "groundtruth", "position": [float(x) for x in positions[ob["id"]]]}
+    elif spec.prior is not None:  # uniform | occupancy: replaces the file's priors, so the record is true
+        for ob in cfg.get("objects", []):
+            ob["prior"] = {"type": spec.prior}
+        if isinstance(cfg.get("search_region"), dict):
+            cfg["search_region"]["prior_from_occupancy"] = spec.prior == "occupancy"
+    load_agent_config(cfg)  # raises InvalidConfigError naming the key, before any trial starts
     return yaml.safe_dump(cfg, sort_keys=False)
+
+
+def config_prior(config_yaml: str) -> str:
+    """The prior an agent config gives its objects: their common type (a null prior is occupancy
+    when ``search_region.prior_from_occupancy``, else uniform), or ``mixed``."""
+    cfg = yaml.safe_load(config_yaml)
+    from_occ = (cfg.get("search_region") or {}).get("prior_from_occupancy", True)
+    kinds = {(ob.get("prior") or {}).get("type") or ("occupancy" if from_occ else "uniform")
+             for ob in cfg.get("objects") or []}
+    return kinds.pop() if len(kinds) == 1 else "mixed"
 
 
 def run_trial(client, scene: Scene, spec: TrialSpec, seed: int, trial: int = 0, robot_id: str | None = None,
@@ -94,7 +117,7 @@ def run_trial(client, scene: Scene, spec: TrialSpec, seed: int, trial: int = 0, 
     record = {
         "scene": scene.name,
         "planner": spec.planner,
-        "prior": spec.prior,
+        "prior": spec.prior if spec.prior is not None else config_prior(config_yaml),
         "seed": int(seed),
         "success": bool(len(found) == len(scene.object_ids) and total <= scene.budget_s),
         "found": found,

@@ -122,3 +122,50 @@ def test_bench_thesis_rerenders_from_json(tmp_path, capsys):
     assert "**two-tables** (detector: true positive 0.9, occlusion-aware)" in text
     assert "| Occupancy (0.001 m^3), POUCT | 2 | 2.00 ± 0.00 | 1.00 ± 0.00 | 20.00 ± 0.00 | 100% [" in text
     assert "mean total 20.0 s (<= 64 s): met; POUCT ahead of Greedy (100%, 40.0 s): yes" in text
+
+
+def test_config_override_prior_is_applied_or_kept(tmp_path):
+    from genmos.sim.trial import TrialSpec, _config_for, config_prior
+
+    scene = load_scene(REPO / "scenes" / "small-room.yaml")
+    pos = place_objects(scene, 0)
+    base = agent_config_yaml(scene, pos, prior="occupancy")
+    assert config_prior(base) == "occupancy"
+    # an explicit prior replaces the file's priors, so the record's "prior" is what the agent used
+    text = _config_for(scene, pos, TrialSpec(prior="uniform", config_yaml=base), seed=1)
+    cfg = yaml.safe_load(text)
+    assert [o["prior"] for o in cfg["objects"]] == [{"type": "uniform"}] * 2
+    assert cfg["search_region"]["prior_from_occupancy"] is False and config_prior(text) == "uniform"
+    load_agent_config(text)
+    # no prior: the file's priors stay, and are named from the file
+    kept = _config_for(scene, pos, TrialSpec(prior=None, config_yaml=base), seed=1)
+    assert [o["prior"] for o in yaml.safe_load(kept)["objects"]] == [{"type": "occupancy"}] * 2
+    mixed = yaml.safe_load(base)
+    mixed["objects"][0]["prior"] = None
+    mixed["search_region"]["prior_from_occupancy"] = False
+    assert config_prior(yaml.safe_dump(mixed)) == "mixed"
+
+
+def test_sim_cli_config_prior_is_recorded(tmp_path):
+    from genmos.cli import main
+
+    scene = load_scene(REPO / "scenes" / "small-room.yaml")
+    cfg = tmp_path / "agent.yaml"
+    cfg.write_text(agent_config_yaml(scene, None, prior="uniform"))
+    out = tmp_path / "t.jsonl"
+    assert main(["sim", "--scene", str(REPO / "scenes" / "small-room.yaml"), "--config", str(cfg), "--planner",
+                 "greedy", "--json", str(out), "--quiet"]) == 0
+    import json
+
+    (rec,) = [json.loads(x) for x in out.read_text().splitlines()]
+    assert rec["prior"] == "uniform" and rec["planner"] == "greedy"
+
+
+@pytest.mark.parametrize("flag, value", [("--trials", "0"), ("--res", "-0.1"), ("--max-steps", "0"),
+                                         ("--num-sims", "-5"), ("--planning-time", "0"), ("--trials", "two")])
+def test_sim_cli_rejects_bad_numbers(flag, value, capsys):
+    from genmos.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["sim", "--scene", str(REPO / "scenes" / "small-room.yaml"), flag, value])
+    assert e.value.code == 2 and flag in capsys.readouterr().err

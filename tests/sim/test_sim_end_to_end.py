@@ -46,3 +46,30 @@ def test_sim_cli_writes_json_lines(tmp_path, capsys):
     assert [r["seed"] for r in lines] == [5, 6]
     assert all(tuple(r) == RESULT_KEYS and r["planner"] == "greedy" for r in lines)
     assert "small-room greedy occupancy" in capsys.readouterr().out
+
+
+def test_sim_cli_against_a_running_server(tmp_path):
+    from genmos.cli import main
+
+    out = tmp_path / "t.jsonl"
+    with connect(None) as (_c, address):
+        assert main(["sim", "--scene", str(REPO / "scenes" / "small-room.yaml"), "--planner", "random",
+                     "--server", address, "--json", str(out), "--quiet"]) == 0
+    (rec,) = [json.loads(x) for x in out.read_text().splitlines()]
+    assert rec["planner"] == "random" and rec["scene"] == "small-room"
+
+
+def test_sim_cli_bad_inputs_give_a_message_not_a_traceback(tmp_path, capsys):
+    from genmos.cli import main
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text((REPO / "scenes" / "small-room.yaml").read_text().replace("budget_s: 60", "budget_s: -1"))
+    assert main(["sim", "--scene", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "genmos sim: error:" in err and "bad.yaml:" in err and "budget_s" in err
+    assert main(["sim", "--scene", str(REPO / "scenes" / "small-room.yaml"), "--config", str(tmp_path / "no.yaml")]) == 2
+    assert "agent config file not found" in capsys.readouterr().err
+    cfg = tmp_path / "agent.yaml"
+    cfg.write_text("search_region: {octree_size: 33}\nobjects: [{id: cup}]\n")
+    assert main(["sim", "--scene", str(REPO / "scenes" / "small-room.yaml"), "--config", str(cfg)]) == 2
+    assert "octree_size" in capsys.readouterr().err

@@ -189,3 +189,22 @@ def test_partly_visible_target_counts_as_visible():
     # moved 0.2 m further out, no part of b is in view
     w = SimWorld(s, {"a": np.array([1.0, -1.5, 1.0]), "b": np.array([-0.5, -0.25, 1.0])})
     assert not w.visible(cam, q)["b"]
+
+
+def test_environment_cloud_points_inside_a_target_are_ignored():
+    # the map was recorded with target a in place: a dense blob of points fills a's box (and a wall stands
+    # elsewhere); those points must not be in the region cloud, the depth image, or hide a
+    s = load_scene("s.yaml", text=SCENE.format(tp=1.0, fp=0.0, boxes="true", occ="true").replace(
+        "  - {name: wall, min: [0, -0.5, 0], max: [0.1, 0.5, 2]}\n", "  []\n").replace("obstacles:\n  []", "obstacles: []"))
+    g = np.arange(-0.095, 0.1, 0.01)
+    blob = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3) + [1.0, 0.0, 1.0]
+    ys, zs = np.meshgrid(np.arange(-0.5, 0.5, 0.03), np.arange(0.5, 1.5, 0.03))
+    wall = np.column_stack([np.full(ys.size, 0.0), ys.ravel(), zs.ravel()]) + [0.0, 1.5, 0.0]
+    object.__setattr__(s, "environment_cloud", np.concatenate([blob, wall]).astype(np.float32))
+    w = SimWorld(s, {"a": np.array([1.0, 0, 1]), "b": np.array([0.5, 1.0, 1])})
+    c = w.region_cloud()
+    assert len(c) == len(wall) and not geo.points_in_boxes(c, w.object_min, w.object_max).any()
+    assert w.visible([-1, 0, 1], (0, 0, 0, 1))["a"]
+    d = w.depth_cloud(np.array([-1.0, 0, 1]), (0, 0, 0, 1))
+    front = d[(np.abs(d[:, 1]) < 0.05) & (np.abs(d[:, 2] - 1) < 0.05)]
+    assert len(front) and np.allclose(front[:, 0], 0.9, atol=1e-6)  # the target's own -x face, not a voxel

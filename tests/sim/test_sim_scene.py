@@ -103,3 +103,58 @@ def test_lab121_scene():
     s = load_scene(LAB121 / "scene.yaml")
     assert s.environment_cloud.shape[1] == 3 and len(s.environment_cloud) > 1000
     assert np.allclose(place_objects(s, 0, trial=31)["book"], s.objects[0].positions[1])
+
+
+def test_duplicate_key_names_key_and_line():
+    msg = _err(GOOD.replace("name: t\n", "name: t\nname: u\n"))
+    assert "bad.yaml:3:" in msg and "name: duplicate key" in msg
+    msg = _err(GOOD.replace("{id: a, size: 0.1,", "{id: a, size: 0.1, size: 0.2,"))
+    assert "bad.yaml:9:" in msg and "objects[0].size: duplicate key" in msg
+
+
+def test_obstacles_must_be_a_list():
+    assert "obstacles: must be a list" in _err(GOOD.replace(
+        "obstacles:\n  - {name: table, min: [-0.3, -0.3, 0.0], max: [0.3, 0.3, 0.4]}\n", "obstacles: {}\n"))
+
+
+def test_fixed_position_outside_region_names_key_and_line():
+    msg = _err(GOOD.replace("position: [0, 0, 0.45]", "position: [0, 0, 1.45]"))
+    assert "bad.yaml:9:" in msg and "objects[0].position" in msg and "outside the search region" in msg
+    msg = _err(GOOD.replace("[0.6, 0.6, 0.05]", "[0.6, 3.0, 0.05]"))
+    assert "bad.yaml:10:" in msg and "objects[1].positions[1]" in msg
+
+
+def test_environment_cloud_without_finite_points_is_an_error(tmp_path):
+    np.save(tmp_path / "nan.npy", np.full((5, 3), np.nan, dtype=np.float32))
+    (tmp_path / "s.yaml").write_text(GOOD + "environment_cloud: nan.npy\n")
+    with pytest.raises(SceneError, match=r"s\.yaml:13: environment_cloud: .*no finite points"):
+        load_scene(tmp_path / "s.yaml")
+
+
+@pytest.mark.parametrize("ext", ["ply", "pcd"])
+def test_environment_cloud_ply_and_pcd(tmp_path, ext):
+    o3d = pytest.importorskip("open3d")
+    pts = np.random.default_rng(1).random((40, 3))
+    sub = tmp_path / "maps"
+    sub.mkdir()
+    o3d.io.write_point_cloud(str(sub / f"m.{ext}"), o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)))
+    (tmp_path / "s.yaml").write_text(GOOD + f"environment_cloud: maps/m.{ext}\n")
+    s = load_scene(tmp_path / "s.yaml")
+    assert s.environment_cloud.dtype == np.float32 and np.allclose(s.environment_cloud, pts, atol=1e-6)
+    assert s.environment_cloud_path == sub / f"m.{ext}"
+
+
+@pytest.mark.parametrize("place", ["free", "surface"])
+def test_random_placement_avoids_environment_cloud(place):
+    # a dense map fills the half x < 0 of the region: a drawn target must sit in the free half
+    text = GOOD.replace("obstacles:\n  - {name: table, min: [-0.3, -0.3, 0.0], max: [0.3, 0.3, 0.4]}\n", "")
+    text = text.replace("  - {id: a, size: 0.1, position: [0, 0, 0.45]}\n", "").replace(
+        "  - {id: b, size: [0.2, 0.1, 0.1], positions: [[0.5, 0.5, 0.05], [0.6, 0.6, 0.05]]}\n", "")
+    s = load_scene("t.yaml", text=text)
+    g = np.arange(0.01, 1.0, 0.04)
+    xs, ys, zs = np.meshgrid(-g, g * 2 - 1, g, indexing="ij")
+    object.__setattr__(s, "environment_cloud", np.column_stack([xs.ravel(), ys.ravel(), zs.ravel()]).astype(np.float32))
+    for seed in range(10):
+        pos = place_objects(s, seed)
+        for oid in ("c", "d"):
+            assert pos[oid][0] - 0.05 >= -0.01 - 1e-9, (seed, oid, pos[oid])

@@ -6,7 +6,8 @@ ProcessObservation (the action id and its status, the ids ``signal_find``
 confirmed; a cloud in the observation is sent with UpdateSearchRegion first)
 until every target is found, the step or time budget runs out, or the robot
 fails (then the action is reported aborted, ``robot.stop()`` is called and
-the loop ends cleanly). ``robot.stop()`` is called whenever the loop ends;
+the loop ends cleanly). A move the robot declines (``move_to`` returns False)
+is reported aborted with what the robot observes where it stopped. ``robot.stop()`` is called whenever the loop ends;
 the agent is deleted unless ``keep_agent``. Server errors propagate as
 :mod:`genmos.client.errors` exceptions after the same clean-up.
 """
@@ -111,6 +112,7 @@ class SearchLoop:
         self.update_time_s = 0.0
         self.steps = 0
         self.history: list[StepRecord] = []
+        self._last_pose = None  # last camera pose the robot gave (fallback for an aborted report)
 
     # --- timed RPCs --------------------------------------------------------------------
     def _timed_update(self, fn, *args, **kwargs):
@@ -130,6 +132,7 @@ class SearchLoop:
 
     def _send_observation(self, obs: Observation, objects_found=(), action_id=None, status="finished"):
         pose = self._robot_call(self.robot.camera_pose)
+        self._last_pose = pose
         if obs.cloud is not None and len(obs.cloud):
             self._timed_update(self.client.update_search_region, self.robot_id, obs.cloud, pose)
         return self._timed_update(
@@ -137,14 +140,39 @@ class SearchLoop:
             objects_found=objects_found, action_id=action_id, status=status,
         )
 
-    def _report_aborted(self, action_id: str) -> None:
+    def _report_aborted(self, action_id: str, observe: bool = False) -> bool:
+        """Close ``action_id`` as aborted with an observation taken wherever the robot stopped.
+
+        With ``observe`` (the robot works, only the action failed) the robot looks first, so the
+        server is not told "nothing detected" about a view nobody looked at; without it, or if
+        that fails, no detections are sent. If the robot cannot give its pose, the last pose it
+        gave is used, so the action is still closed. Returns False if a robot call failed.
+        """
+        healthy = True
+        detections: tuple = ()
+        if observe:
+            try:
+                detections = tuple(self.robot.observe().detections)
+            except Exception as e:  # noqa: BLE001 - a robot failure: report without detections
+                log.warning("robot %s could not observe after the failed action: %s", self.robot_id, e)
+                healthy = False
         try:
             pose = self.robot.camera_pose()
+            self._last_pose = pose
+        except Exception as e:  # noqa: BLE001 - fall back to the last pose the robot reported
+            log.warning("robot %s has no camera pose (%s); using its last one", self.robot_id, e)
+            pose, healthy = self._last_pose, False
+        if pose is None:
+            log.warning("could not report action %s aborted: the robot never gave a pose", action_id)
+            return False
+        try:
             self._timed_update(
-                self.client.process_observation, self.robot_id, pose, (), action_id=action_id, status="aborted"
+                self.client.process_observation, self.robot_id, pose, detections,
+                action_id=action_id, status="aborted",
             )
         except Exception as e:  # noqa: BLE001 - the robot already failed; the loop ends anyway
             log.warning("could not report action %s aborted: %s", action_id, e)
+        return healthy
 
     # --- server requests (ListenServer) ---------------------------------------------------
     def _start_listening(self):
@@ -165,6 +193,7 @@ class SearchLoop:
     def _send_region(self) -> None:
         cloud = self._robot_call(self.robot.region_cloud)
         pose = self._robot_call(self.robot.camera_pose)
+        self._last_pose = pose
         self._timed_update(self.client.update_search_region, self.robot_id, cloud, pose)
         self.region_updates += 1
 
@@ -205,17 +234,19 @@ class SearchLoop:
                 self.steps += 1
                 in_flight = action.action_id
                 u0 = self.update_time_s
+                raised = False
                 try:
                     ok, confirmed, obs = self._execute(action)
                 except _RobotFailed as e:
                     log.warning("robot %s failed on step %d: %s", self.robot_id, self.steps, e)
-                    ok, confirmed, obs = False, (), None
+                    ok, confirmed, obs, raised = False, (), None, True
                 if not ok:
                     in_flight = None
-                    self._report_aborted(action.action_id)
+                    # a move the robot declined: it still works, so it looks where it stopped
+                    healthy = self._report_aborted(action.action_id, observe=not raised)
                     self._record(action, False, (), plan_s, self.update_time_s - u0)
                     failed_moves += 1
-                    if failed_moves > self.retry_failed_moves:
+                    if not healthy or failed_moves > self.retry_failed_moves:
                         reason = "robot_failed"
                         break
                     continue

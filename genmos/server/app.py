@@ -37,15 +37,15 @@ class ServerSettings:
     host: str = "127.0.0.1"  # loopback by default; "0.0.0.0" to serve the network
     port: int = 50051  # 0 = any free port (tests)
     max_workers: int = 16  # RPC worker threads
-    max_listen_streams: int | None = None  # open ListenServer streams; default max_workers // 2
+    max_listen_streams: int | None = None  # open ListenServer streams; default max_workers // 2, at most max_workers - 1
     max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES  # send and receive limit
     listen_poll_s: float = 0.5  # bound on one ListenServer wait before re-checking the client
     grace_s: float = 5.0  # graceful stop: in-flight RPCs get this long
 
     def listen_limit(self) -> int:
-        if self.max_listen_streams is not None:
-            return max(1, self.max_listen_streams)
-        return max(1, self.max_workers // 2)
+        """Cap on open ListenServer streams: never every worker, so unary RPCs always get a thread."""
+        wanted = self.max_workers // 2 if self.max_listen_streams is None else self.max_listen_streams
+        return max(1, min(wanted, self.max_workers - 1))
 
 
 class GenMOSServer:

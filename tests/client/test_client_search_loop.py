@@ -9,7 +9,7 @@ from genmos.client.client import GenMOSClient
 from genmos.client.errors import NotFoundError
 from genmos.client.loop import SearchLoop, StepRecord
 from genmos.client.robot import Robot
-from genmos.client.types import Find, MoveViewpoint
+from genmos.client.types import Detection, Find, MoveViewpoint, Observation
 
 
 def _check_accounting(result, robot):
@@ -165,3 +165,54 @@ def test_robot_exceptions_end_the_loop_cleanly(address, broken):
         else:
             assert result.steps == 0
         client.delete_agent(f"loop8-{broken}")
+
+
+def test_lost_pose_after_a_move_still_reports_the_action_aborted(address):
+    """The robot loses its pose while reporting an executed move: the action is closed at its last pose."""
+    robot = BoxWorldRobot({"cup": (5.0, 5.0, 5.0)})  # never visible: greedy moves first
+    original_pose = robot.camera_pose
+
+    def camera_pose():
+        if robot.moves:
+            raise ConnectionError("localization lost")
+        return original_pose()
+
+    robot.camera_pose = camera_pose
+    with GenMOSClient(address) as client:
+        result = SearchLoop(client, robot, "loop9", ONE_CUP_YAML, planner={"type": "greedy"}, max_steps=5,
+                            keep_agent=True).run()
+        rb = client.get_robot_belief("loop9")
+        assert rb.action_in_flight == ""  # reported aborted at the last pose the robot gave
+        assert client.plan_action("loop9").action_id
+        client.delete_agent("loop9")
+    assert result.reason == "robot_failed" and result.steps == 1 and robot.stopped == 1
+
+
+def test_declined_move_reports_what_the_robot_sees_where_it_stopped(address):
+    """A declined move is reported aborted with the robot's own observation, not an invented empty one."""
+    robot = BoxWorldRobot({"cup": (5.0, 5.0, 5.0)}, fail_moves_after=0)
+    original_observe = robot.observe
+    observed = []
+
+    def observe():
+        observed.append(len(robot.moves))
+        if robot.moves:  # after the failed move the robot sees the cup (label only)
+            return Observation(detections=(Detection("cup", 0.9),))
+        return original_observe()
+
+    robot.observe = observe
+    reports = []
+    with GenMOSClient(address) as client:
+        real = client.process_observation
+
+        def spy(robot_id, pose, detections=(), **kw):
+            reports.append((tuple(detections), kw.get("status"), kw.get("action_id")))
+            return real(robot_id, pose, detections, **kw)
+
+        client.process_observation = spy
+        result = SearchLoop(client, robot, "loop10", ONE_CUP_YAML, planner={"type": "greedy"}, max_steps=5).run()
+    assert result.reason == "robot_failed" and len(robot.moves) == 1
+    assert observed == [0, 1]  # the first view, then a look where the failed move left it
+    aborted = [r for r in reports if r[1] == "aborted"]
+    assert len(aborted) == 1 and aborted[0][2] == result.history[-1].action.action_id
+    assert aborted[0][0] == (Detection("cup", 0.9),)

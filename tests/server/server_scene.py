@@ -39,19 +39,31 @@ def scene_cloud(seed: int = 0) -> np.ndarray:
     )
 
 
-def snapshot(client: GenMOSClient, robot_id: str):
-    """Everything observable about an agent: all nonzero belief voxels + the robot belief."""
+def snapshot(client: GenMOSClient, robot_id: str, server=None):
+    """Everything observable about an agent: all nonzero belief voxels + the robot belief.
+
+    With ``server`` (the in-process GenMOSServer) also what the wire does not show:
+    the occupancy grid and its version, the config (planner section included), the
+    planner object and the action in flight.
+    """
     beliefs = client.get_object_beliefs(robot_id)
     rb = client.get_robot_belief(robot_id)
+    hidden = None
+    if server is not None:
+        entry = server.registry.get(robot_id)
+        with entry.lock:
+            occ = entry.agent.occupancy
+            hidden = (occ.occupied.copy(), occ.version, entry.config, id(entry.agent.planner), entry.in_flight)
     return (
         {k: (b.centers.copy(), b.probs.copy(), b.found) for k, b in beliefs.items()},
         (rb.camera_pose, rb.found, rb.state, rb.action_in_flight, rb.graph_nodes.copy(), rb.graph_edges.copy()),
+        hidden,
     )
 
 
 def assert_same(a, b) -> None:
-    beliefs_a, robot_a = a
-    beliefs_b, robot_b = b
+    beliefs_a, robot_a, hidden_a = a
+    beliefs_b, robot_b, hidden_b = b
     assert beliefs_a.keys() == beliefs_b.keys()
     for k in beliefs_a:
         assert np.array_equal(beliefs_a[k][0], beliefs_b[k][0])
@@ -59,3 +71,7 @@ def assert_same(a, b) -> None:
         assert beliefs_a[k][2] == beliefs_b[k][2]
     assert robot_a[:4] == robot_b[:4]
     assert np.array_equal(robot_a[4], robot_b[4]) and np.array_equal(robot_a[5], robot_b[5])
+    assert (hidden_a is None) == (hidden_b is None)
+    if hidden_a is not None:
+        assert np.array_equal(hidden_a[0], hidden_b[0]), "occupancy changed"
+        assert hidden_a[1:] == hidden_b[1:], "occupancy version, config, planner or action in flight changed"

@@ -13,6 +13,12 @@ from genmos.client.types import Box3D, Detection, Pose
 from genmos.proto.v1 import agent_pb2, genmos_service_pb2_grpc, geometry_pb2, observation_pb2
 
 
+@pytest.fixture()
+def srv(server):
+    """The in-process server, so snapshots also cover state the wire does not show (occupancy, planner)."""
+    return server[0]
+
+
 def _raw(client: GenMOSClient):
     return genmos_service_pb2_grpc.GenMOSStub(client.channel)
 
@@ -70,11 +76,11 @@ def test_bad_robot_id(client):
         client.create_agent("", SMALL_YAML)
 
 
-def test_duplicate_create_agent(client, ready_agent):
-    before = snapshot(client, ready_agent)
+def test_duplicate_create_agent(srv, client, ready_agent):
+    before = snapshot(client, ready_agent, srv)
     with pytest.raises(CE.AlreadyExistsError):
         client.create_agent(ready_agent, SMALL_YAML)
-    assert_same(before, snapshot(client, ready_agent))
+    assert_same(before, snapshot(client, ready_agent, srv))
 
 
 def _bad_clouds():
@@ -92,11 +98,11 @@ def _bad_clouds():
 
 
 @pytest.mark.parametrize("name", sorted(_bad_clouds()))
-def test_bad_point_cloud(client, ready_agent, name):
-    before = snapshot(client, ready_agent)
+def test_bad_point_cloud(srv, client, ready_agent, name):
+    before = snapshot(client, ready_agent, srv)
     req = agent_pb2.UpdateSearchRegionRequest(robot_id=ready_agent, cloud=_bad_clouds()[name])
     assert _code(_raw(client).UpdateSearchRegion, req) == grpc.StatusCode.INVALID_ARGUMENT
-    assert_same(before, snapshot(client, ready_agent))
+    assert_same(before, snapshot(client, ready_agent, srv))
 
 
 def test_bad_first_cloud_leaves_agent_created(client):
@@ -115,32 +121,34 @@ def test_bad_first_cloud_leaves_agent_created(client):
 @pytest.mark.parametrize(
     "quat", [(np.nan, 0, 0, 1), (0, 0, 0, 2.0), (0, 0, 0, 0), (0.1, 0.1, 0.1, 0.9)], ids=["nan", "long", "zero", "off"]
 )
-def test_bad_quaternion(client, ready_agent, quat):
-    before = snapshot(client, ready_agent)
+def test_bad_quaternion(srv, client, ready_agent, quat):
+    before = snapshot(client, ready_agent, srv)
     raw = _raw(client)
     obs = observation_pb2.ProcessObservationRequest(robot_id=ready_agent, camera_pose=_pose_pb((-1, -1, 1), quat))
     assert _code(raw.ProcessObservation, obs) == grpc.StatusCode.INVALID_ARGUMENT
+    # a valid cloud with a new obstacle: inserting it would change the occupancy
+    pillar = np.random.default_rng(1).uniform([-1.0, 0.2, 0.0], [-0.6, 0.6, 1.2], size=(500, 3)).astype(np.float32)
     reg = agent_pb2.UpdateSearchRegionRequest(
-        robot_id=ready_agent, cloud=cloud_pb(scene_cloud()), camera_pose=_pose_pb((-1, -1, 1), quat)
+        robot_id=ready_agent, cloud=cloud_pb(pillar), camera_pose=_pose_pb((-1, -1, 1), quat)
     )
     assert _code(raw.UpdateSearchRegion, reg) == grpc.StatusCode.INVALID_ARGUMENT
     det = Detection("cup", 0.9, Box3D(Pose((0, 0, 0.5), tuple(quat)), (0.2, 0.2, 0.2)))
     with pytest.raises(CE.InvalidArgumentError):
         client.process_observation(ready_agent, START, [det])
-    assert_same(before, snapshot(client, ready_agent))
+    assert_same(before, snapshot(client, ready_agent, srv))
 
 
-def test_nan_position_and_missing_pose(client, ready_agent):
-    before = snapshot(client, ready_agent)
+def test_nan_position_and_missing_pose(srv, client, ready_agent):
+    before = snapshot(client, ready_agent, srv)
     with pytest.raises(CE.InvalidArgumentError, match="NaN"):
         client.process_observation(ready_agent, [np.nan, 0, 1, 0, 0, 0, 1])
     req = observation_pb2.ProcessObservationRequest(robot_id=ready_agent)
     assert _code(_raw(client).ProcessObservation, req) == grpc.StatusCode.INVALID_ARGUMENT
-    assert_same(before, snapshot(client, ready_agent))
+    assert_same(before, snapshot(client, ready_agent, srv))
 
 
-def test_bad_detections_and_found_ids(client, ready_agent):
-    before = snapshot(client, ready_agent)
+def test_bad_detections_and_found_ids(srv, client, ready_agent):
+    before = snapshot(client, ready_agent, srv)
     with pytest.raises(CE.InvalidArgumentError, match="spoon"):
         client.process_observation(ready_agent, START, [Detection("spoon")])
     with pytest.raises(CE.InvalidArgumentError, match="score"):
@@ -153,24 +161,24 @@ def test_bad_detections_and_found_ids(client, ready_agent):
         client.get_object_beliefs(ready_agent, ["spoon"])
     with pytest.raises(CE.InvalidArgumentError, match="level"):
         client.get_object_beliefs(ready_agent, level=9)
-    assert_same(before, snapshot(client, ready_agent))
+    assert_same(before, snapshot(client, ready_agent, srv))
 
 
-def test_plan_before_planner_and_before_region(client):
+def test_plan_before_planner_and_before_region(srv, client):
     client.create_agent("np", SMALL_YAML)
     with pytest.raises(CE.FailedPreconditionError, match="UpdateSearchRegion"):
         client.plan_action("np")
     with pytest.raises(CE.FailedPreconditionError, match="UpdateSearchRegion"):
         client.create_planner("np")
     client.update_search_region("np", scene_cloud(), START)
-    before = snapshot(client, "np")
+    before = snapshot(client, "np", srv)
     with pytest.raises(CE.FailedPreconditionError, match="CreatePlanner"):
         client.plan_action("np")
-    assert_same(before, snapshot(client, "np"))
+    assert_same(before, snapshot(client, "np", srv))
 
 
-def test_bad_planner_params(client, ready_agent):
-    before = snapshot(client, ready_agent)
+def test_bad_planner_params(srv, client, ready_agent):
+    before = snapshot(client, ready_agent, srv)
     with pytest.raises(CE.InvalidArgumentError, match="discount"):
         client.create_planner(ready_agent, discount=1.5)
     with pytest.raises(CE.InvalidArgumentError, match="planning_time"):
@@ -180,12 +188,12 @@ def test_bad_planner_params(client, ready_agent):
     assert _code(raw.CreatePlanner, req) == grpc.StatusCode.INVALID_ARGUMENT
     req = agent_pb2.CreatePlannerRequest(robot_id=ready_agent, rollout_policy=agent_pb2.ROLLOUT_POLICY_UNSPECIFIED)
     assert _code(raw.CreatePlanner, req) == grpc.StatusCode.INVALID_ARGUMENT
-    assert_same(before, snapshot(client, ready_agent))
+    assert_same(before, snapshot(client, ready_agent, srv))
 
 
-def test_second_plan_in_flight_and_stale_ids(client, ready_agent):
+def test_second_plan_in_flight_and_stale_ids(srv, client, ready_agent):
     action = client.plan_action(ready_agent)
-    before = snapshot(client, ready_agent)
+    before = snapshot(client, ready_agent, srv)
     with pytest.raises(CE.FailedPreconditionError, match="in flight"):
         client.plan_action(ready_agent)
     with pytest.raises(CE.FailedPreconditionError, match="in flight"):
@@ -198,17 +206,17 @@ def test_second_plan_in_flight_and_stale_ids(client, ready_agent):
         action_result=observation_pb2.ActionResult(action_id=action.action_id),
     )
     assert _code(_raw(client).ProcessObservation, req) == grpc.StatusCode.INVALID_ARGUMENT
-    assert_same(before, snapshot(client, ready_agent))
+    assert_same(before, snapshot(client, ready_agent, srv))
     client.process_observation(ready_agent, START, action_id=action.action_id)
-    before = snapshot(client, ready_agent)
+    before = snapshot(client, ready_agent, srv)
     with pytest.raises(CE.FailedPreconditionError, match="not in flight"):  # already closed
         client.process_observation(ready_agent, START, action_id=action.action_id)
-    assert_same(before, snapshot(client, ready_agent))
+    assert_same(before, snapshot(client, ready_agent, srv))
 
 
-def test_100mb_cloud_is_resource_exhausted(server, client, ready_agent):
+def test_100mb_cloud_is_resource_exhausted(srv, server, client, ready_agent):
     _, port = server
-    before = snapshot(client, ready_agent)
+    before = snapshot(client, ready_agent, srv)
     big = np.zeros((100 * 1024 * 1024 // 12 + 1, 3), dtype=np.float32)
     # the server's limit (client send limit raised past it)
     loose = GenMOSClient(f"127.0.0.1:{port}", max_send_message_bytes=256 * 1024 * 1024)
@@ -217,4 +225,4 @@ def test_100mb_cloud_is_resource_exhausted(server, client, ready_agent):
     # the client's own limit (same default, 64 MiB)
     with pytest.raises(CE.ResourceExhaustedError, match="Sent message larger than max"):
         client.update_search_region(ready_agent, big)
-    assert_same(before, snapshot(client, ready_agent))
+    assert_same(before, snapshot(client, ready_agent, srv))

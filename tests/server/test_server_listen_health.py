@@ -179,3 +179,25 @@ def test_genmos_serve_stops_gracefully_on_signal(sig):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_listen_streams_never_take_every_worker():
+    assert ServerSettings(max_workers=16).listen_limit() == 8
+    assert ServerSettings(max_workers=4, max_listen_streams=1).listen_limit() == 1
+    # asking for as many streams as workers (or more) still leaves a worker for unary RPCs
+    assert ServerSettings(max_workers=4, max_listen_streams=4).listen_limit() == 3
+    assert ServerSettings(max_workers=4, max_listen_streams=100).listen_limit() == 3
+    srv, port = create_server(ServerSettings(port=0, max_workers=2, max_listen_streams=2, listen_poll_s=0.1))
+    try:
+        with GenMOSClient(f"127.0.0.1:{port}", timeout=10) as c:
+            c.create_agent("w", SMALL_YAML)
+            s1 = c.listen_server("w")
+            next(iter(s1))
+            from genmos.client.errors import ResourceExhaustedError
+
+            with pytest.raises(ResourceExhaustedError, match="ListenServer"):
+                next(iter(c.listen_server("w")))
+            assert c.reset() == 1  # a unary RPC still gets a worker
+            s1.cancel()
+    finally:
+        srv.stop(0)

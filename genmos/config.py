@@ -236,6 +236,22 @@ def _format_error(err: ValidationError) -> str:
     return "invalid agent config: " + "; ".join(parts)
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that rejects a mapping key given twice (PyYAML keeps the last silently)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                line = key_node.start_mark.line + 1
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r} (line {line})", key_node.start_mark
+                )
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
 def load_agent_config(source: str | dict) -> AgentConfig:
     """Parse and validate an agent config from YAML text or a dict.
 
@@ -243,7 +259,7 @@ def load_agent_config(source: str | dict) -> AgentConfig:
     """
     if isinstance(source, str):
         try:
-            data = yaml.safe_load(source)
+            data = yaml.load(source, Loader=_UniqueKeyLoader)  # a SafeLoader
         except yaml.YAMLError as e:
             raise InvalidConfigError(f"agent config is not valid YAML: {e}") from None
     else:

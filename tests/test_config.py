@@ -106,3 +106,10 @@ def test_planner_overrides_validate():
 def test_nan_and_inf_values_are_rejected_naming_the_key(data, key):
     with pytest.raises(InvalidConfigError, match=key.replace(".", r"\.")):
         load_agent_config({"objects": [{"id": "a"}], **data})
+
+
+def test_duplicate_keys_are_an_error_naming_the_key():
+    with pytest.raises(InvalidConfigError, match="duplicate key 'res'"):
+        load_agent_config("objects: [{id: cup}]\nsearch_region:\n  res: 0.1\n  res: 0.2\n")
+    with pytest.raises(InvalidConfigError, match="duplicate key 'objects'"):
+        load_agent_config("objects: [{id: cup}]\nobjects: [{id: book}]\n")

@@ -12,6 +12,7 @@ from genmos.errors import (
 )
 
 QUAT_TOL = 1e-3  # |‖q‖ - 1| allowed before a quaternion is rejected; accepted ones are renormalized
+MAX_COORD_M = 1e6  # |coordinate| above this (1000 km) is a unit or frame error, not a place
 
 
 def is_power_of_two(n: int) -> bool:
@@ -52,6 +53,10 @@ def check_pose7(pose7) -> tuple[np.ndarray, np.ndarray]:
         )
     if not np.all(np.isfinite(p[:3])):
         raise InvalidPoseError(f"pose position has NaN/inf entries: {p[:3].tolist()}")
+    if np.any(np.abs(p[:3]) > MAX_COORD_M):
+        raise InvalidPoseError(
+            f"pose position {p[:3].tolist()} is more than {MAX_COORD_M:g} m from the origin (wrong units?)"
+        )
     return p[:3].copy(), quat_to_matrix(p[3:], "pose quaternion")
 
 

@@ -45,6 +45,7 @@ from genmos.errors import (
     SearchFinishedError,
     UnknownObjectError,
 )
+from genmos.octree._checks import check_pose7
 from genmos.octree.camera import FrustumCamera
 from genmos.octree.observation import Detection, apply_observation, build_observations
 from genmos.octree.occupancy import OccupancyOctree
@@ -113,19 +114,13 @@ class RobotState:
 
 
 def _check_pose(pose7) -> np.ndarray:
+    """Validated (7,) world pose with its quaternion renormalized (``check_pose7``'s checks)."""
     try:
-        p = np.asarray(pose7, dtype=np.float64)
+        p = np.array(pose7, dtype=np.float64)
     except (TypeError, ValueError):
         raise InvalidPoseError(f"pose must be 7 numbers [x, y, z, qx, qy, qz, qw], got {pose7!r}") from None
-    if p.shape != (7,):
-        raise InvalidPoseError(f"pose must be [x, y, z, qx, qy, qz, qw] (7 numbers), got shape {p.shape}")
-    if not np.all(np.isfinite(p)):
-        raise InvalidPoseError(f"pose has NaN/inf entries: {p.tolist()}")
-    n = float(np.linalg.norm(p[3:]))
-    if abs(n - 1.0) > 1e-3:
-        raise InvalidPoseError(f"pose quaternion is not unit length (norm {n:.6g})")
-    p = p.copy()
-    p[3:] /= n
+    check_pose7(p)
+    p[3:] /= np.linalg.norm(p[3:])
     return p
 
 

@@ -220,3 +220,13 @@ def test_planning_visibility_follows_a_region_update_even_after_a_detection():
         used = np.frombuffer(a.problem.visibility[n], dtype=np.uint8)
         stale += int((used > fresh).sum())
     assert stale == 0
+
+
+def test_far_away_pose_is_rejected_and_changes_nothing():
+    cfg = two_tables_config("uniform")
+    a = make_agent(cfg)
+    before = a.beliefs["cup"].prob_grid(0).copy()
+    pose = np.array([1e300, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])
+    with pytest.raises(InvalidPoseError, match="wrong units"):
+        a.update(pose, [])
+    np.testing.assert_array_equal(a.beliefs["cup"].prob_grid(0), before)

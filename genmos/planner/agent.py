@@ -39,13 +39,12 @@ import numpy as np
 from genmos.config import AgentConfig, PlannerConfig
 from genmos.errors import (
     InvalidInputError,
-    InvalidPointCloudError,
     InvalidPoseError,
     PlannerNotSetError,
     SearchFinishedError,
     UnknownObjectError,
 )
-from genmos.octree._checks import check_pose7
+from genmos.octree._checks import check_cloud, check_pose7
 from genmos.octree.camera import FrustumCamera
 from genmos.octree.observation import Detection, apply_observation, build_observations
 from genmos.octree.occupancy import OccupancyOctree
@@ -124,17 +123,6 @@ def _check_pose(pose7) -> np.ndarray:
     return p
 
 
-def _check_cloud(cloud) -> np.ndarray:
-    a = np.asarray(cloud)
-    if a.ndim != 2 or a.shape[1] != 3 or not np.issubdtype(a.dtype, np.number):
-        raise InvalidPointCloudError(f"point cloud must be a numeric (N, 3) array, got shape {a.shape}")
-    a = a.astype(np.float64, copy=False)
-    a = a[np.isfinite(a).all(axis=1)]
-    if a.shape[0] == 0:
-        raise InvalidPointCloudError("point cloud is empty or has no finite point")
-    return a
-
-
 def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
     """Unit quaternion (x, y, z, w) of a rotation matrix."""
     m = R
@@ -184,7 +172,7 @@ class SearchAgent:
     def __init__(self, config: AgentConfig, cloud_world, camera_pose7):
         if not isinstance(config, AgentConfig):
             raise InvalidInputError(f"config must be an AgentConfig, got {type(config).__name__}")
-        cloud = _check_cloud(cloud_world)
+        cloud = check_cloud(cloud_world)
         pose = _check_pose(camera_pose7)
         sr = config.search_region
         self.config = config
@@ -274,7 +262,7 @@ class SearchAgent:
     # --- region / planner ----------------------------------------------------
     def update_region(self, cloud_world) -> int:
         """Merge a later cloud into the occupancy; returns the number of points inside G*."""
-        cloud = _check_cloud(cloud_world)
+        cloud = check_cloud(cloud_world)
         return self.occupancy.insert_point_cloud(cloud)
 
     def set_planner(self, planner_config: PlannerConfig) -> None:

@@ -35,6 +35,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from genmos.config import AgentConfig, PlannerConfig
 from genmos.errors import (
@@ -44,7 +45,7 @@ from genmos.errors import (
     SearchFinishedError,
     UnknownObjectError,
 )
-from genmos.octree._checks import check_cloud, check_pose7
+from genmos.octree._checks import check_cloud, check_pose7, quat_to_matrix
 from genmos.octree.camera import FrustumCamera
 from genmos.octree.observation import Detection, apply_observation, build_observations
 from genmos.octree.occupancy import OccupancyOctree
@@ -123,43 +124,12 @@ def _check_pose(pose7) -> np.ndarray:
     return p
 
 
-def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) of a rotation matrix."""
-    m = R
-    t = m[0, 0] + m[1, 1] + m[2, 2]
-    if t > 0:
-        s = math.sqrt(t + 1.0) * 2
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
-        q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
-        q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
-    else:
-        s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
-        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
-    q = np.array(q)
-    return q / np.linalg.norm(q)
-
-
-def _quat_matrix(q) -> np.ndarray:
-    x, y, z, w = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def look_pose(position_world, target_world) -> np.ndarray:
     """World pose7 at ``position_world`` looking at ``target_world`` (camera +x forward, level, no roll)."""
     p = np.asarray(position_world, dtype=float)
     d = np.asarray(target_world, dtype=float) - p
     v = View.toward(float(d[0]), float(d[1]), float(d[2]))
-    return np.concatenate([p, _quat_from_matrix(v.matrix())])
+    return np.concatenate([p, Rotation.from_matrix(v.matrix()).as_quat()])
 
 
 class SearchAgent:
@@ -431,8 +401,8 @@ class SearchAgent:
         pose = look_pose(pos, target)
         r = self.reward
         dist = float(np.linalg.norm(pos - self._pose[:3]))
-        f_old = _quat_matrix(self._pose[3:])[:, 0]
-        f_new = _quat_matrix(pose[3:])[:, 0]
+        f_old = quat_to_matrix(self._pose[3:])[:, 0]
+        f_new = quat_to_matrix(pose[3:])[:, 0]
         ang = math.acos(max(-1.0, min(1.0, float(f_old @ f_new))))
         cost = r.step_cost + r.cost_per_m * dist + r.cost_per_rad * ang
         return PlannedMove(int(n), pose, float(cost), stats, action)
@@ -470,7 +440,7 @@ class SearchAgent:
             if len(p) and p[0] > best_p:
                 best_k, best_p = k, float(p[0])
         if best_k is None:
-            return self.graph.positions_world[node] + _quat_matrix(self._pose[3:])[:, 0]
+            return self.graph.positions_world[node] + quat_to_matrix(self._pose[3:])[:, 0]
         return self.region.grid_to_world(best_k, level=level)[0]
 
     @staticmethod

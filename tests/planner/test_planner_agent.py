@@ -198,14 +198,14 @@ def test_box_detection_proves_visibility_for_planning():
 def test_planning_visibility_follows_a_region_update_even_after_a_detection():
     # update_region adds an occluder; the next update's detection refreshes the agent's visibility
     # cache for the new occupancy. The planning model must not keep the pre-update visibility.
-    from genmos.planner.agent import _quat_matrix
+    from genmos.octree._checks import quat_to_matrix
     from genmos.planner.view_graph import node_visibility
 
     a = make_agent(two_tables_config("uniform"))
     a.set_planner(PlannerConfig(num_sims=10))
     a.prepare_planning()
     pose = a.camera_pose7
-    R = _quat_matrix(pose[3:])
+    R = quat_to_matrix(pose[3:])
     g = np.arange(-0.15, 0.15, 0.03)
     board = np.array([pose[:3] + 1.0 * R[:, 0] + u * R[:, 1] + v * R[:, 2] for u in g for v in g])
     assert a.occupancy.is_free(a.graph.positions_world).all()

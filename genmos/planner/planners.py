@@ -16,7 +16,6 @@ One planner per agent; planners are not thread-safe.
 
 from __future__ import annotations
 
-import heapq
 import math
 import random
 import time
@@ -206,9 +205,10 @@ class _BaselinePlanner:
 
 
 class GreedyPlanner(_BaselinePlanner):
-    """Find on detection (see ``_BaselinePlanner``); else step along the shortest graph path
-    toward the node nearest the highest-belief cell of the unfound targets (preferring nodes
-    that see that cell); if already there, move to a neighbour that sees it, else the nearest."""
+    """Find on detection (see ``_BaselinePlanner``); else move straight to the graph node nearest
+    the highest-belief cell of the unfound targets (preferring nodes that see that cell); if the
+    robot is already there, to the nearest other node that sees it, else the nearest other node.
+    (The thesis' Greedy: "the view position graph node closest to the highest belief location".)"""
 
     name = "greedy"
 
@@ -221,27 +221,25 @@ class GreedyPlanner(_BaselinePlanner):
         c = p.cell_center(cell)
         d = [math.dist(c, q) for q in p.node_pos]
         seeing = [n for n in range(p.num_nodes) if p.visibility[n][cell]]
-        pool = seeing if seeing else list(range(p.num_nodes))
-        goal = min(pool, key=lambda n: (d[n], n))
+        goal = min(seeing or range(p.num_nodes), key=lambda n: (d[n], n))
         if goal == node:
-            nbrs = [a.node for a in p.actions[node][2:]]
-            if not nbrs:
-                return p.moves[node]
-            see_n = [m for m in nbrs if p.visibility[m][cell]]
-            goal = min(see_n or nbrs, key=lambda m: (d[m], m))
-            return p.moves[goal]
-        return p.moves[_next_hop(p, node, goal)]
+            others = [n for n in range(p.num_nodes) if n != node]
+            goal = min([n for n in others if p.visibility[n][cell]] or others, key=lambda n: (d[n], n))
+        return p.moves[goal]
 
 
 class RandomPlanner(_BaselinePlanner):
-    """Find on detection (see ``_BaselinePlanner``); else a uniformly random legal Move
-    (stay or a graph neighbour)."""
+    """Find on detection (see ``_BaselinePlanner``); else move to a graph node drawn uniformly
+    from the nodes other than the robot's (the thesis' Random)."""
 
     name = "random"
 
     def _move(self, agent) -> MosAction:
-        moves = agent.problem.actions[agent.robot_node][1:]
-        return moves[int(self._rnd.random() * len(moves))]
+        p: SearchProblem = agent.problem
+        others = [n for n in range(p.num_nodes) if n != agent.robot_node]
+        if not others:
+            return p.moves[agent.robot_node]
+        return p.moves[others[int(self._rnd.random() * len(others))]]
 
 
 def _best_cell(agent) -> int:
@@ -253,27 +251,6 @@ def _best_cell(agent) -> int:
             best_p = float(probs[0])
             best = int(agent.problem.flat(keys)[0])
     return best
-
-
-def _next_hop(p: SearchProblem, src: int, dst: int) -> int:
-    """First node after ``src`` on the shortest (meters) graph path to ``dst`` (``src`` if unreachable)."""
-    nbrs = [[a.node for a in p.actions[n][2:]] for n in range(p.num_nodes)]
-    dist = {src: 0.0}
-    first = {src: src}
-    heap = [(0.0, src)]
-    while heap:
-        d, n = heapq.heappop(heap)
-        if n == dst:
-            return first[n]
-        if d > dist[n]:
-            continue
-        for m in nbrs[n]:
-            nd = d + p.dist_m[n][m]
-            if nd < dist.get(m, math.inf):
-                dist[m] = nd
-                first[m] = m if n == src else first[n]
-                heapq.heappush(heap, (nd, m))
-    return src
 
 
 PLANNERS = {"pouct": POUCTPlanner, "greedy": GreedyPlanner, "random": RandomPlanner}

@@ -10,8 +10,11 @@ from genmos.errors import SearchFinishedError
 from genmos.planner.agent import PlannedFind, PlannedMove
 
 
-def _legal(agent, planned) -> None:
-    assert planned.action in agent.problem.actions[agent.robot_node]
+def _legal(agent, planned, any_node: bool = False) -> None:
+    """POUCT moves to the current node or a graph neighbour; the baselines (``any_node``) move
+    to any graph node, as the thesis' Greedy and Random do."""
+    legal = agent.problem.all_actions if any_node else agent.problem.actions[agent.robot_node]
+    assert planned.action in legal
     assert set(planned.stats) >= {"num_sims", "planning_time_s", "max_depth"}
     if isinstance(planned, PlannedMove):
         assert 0 <= planned.node_id < agent.graph.num_nodes
@@ -48,7 +51,7 @@ def assert_planner_contract(planner_name: str, make_agent, num_sims: int = 64, r
     agent.set_planner(cfg)
     assert agent.has_planner
     planned = agent.plan()
-    _legal(agent, planned)
+    _legal(agent, planned, any_node=planner_name != "pouct")
     if planner_name == "pouct":
         assert planned.stats["num_sims"] == num_sims
         assert 1 <= planned.stats["max_depth"] <= cfg.max_depth + 1
@@ -56,7 +59,7 @@ def assert_planner_contract(planner_name: str, make_agent, num_sims: int = 64, r
         agent.set_planner(PlannerConfig(type="pouct", planning_time=600.0, rollout_policy=rollout_policy))
         calls = []
         planned = agent.plan(cancel=lambda: calls.append(1) or True)
-        _legal(agent, planned)
+        _legal(agent, planned, any_node=planner_name != "pouct")
         assert len(calls) == 1 and 0 < planned.stats["num_sims"]
     else:
         assert planned.stats["num_sims"] == 0

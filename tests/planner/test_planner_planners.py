@@ -126,3 +126,37 @@ def test_pouct_tree_is_reused_between_steps():
     # a Find that finds an object changes what matters: the tree is dropped
     agent.update(planned.camera_pose7, [], objects_found=["cup"], action=planned)
     assert agent.planner._pomdp_agent is None
+
+
+def test_greedy_moves_straight_to_the_node_nearest_the_best_cell():
+    start = np.array([0.8, -0.8, 1.2])
+    agent = _gt_agent(CUP, look_pose(start, start + np.array([1.0, 0.0, 0.0])))
+    agent.set_planner(PlannerConfig(type="greedy"))
+    planned = agent.plan()
+    assert isinstance(planned, PlannedMove)
+    p = agent.problem
+    cell = int(p.flat(agent.region.world_to_grid(np.array([CUP]))[0])[0])
+    c = p.cell_center(cell)
+    seeing = [n for n in range(p.num_nodes) if p.visibility[n][cell]]
+    assert seeing, "scene: some node must see the cup"
+    best = min(seeing, key=lambda n: (np.linalg.norm(np.subtract(c, p.node_pos[n])), n))
+    if best == agent.robot_node:
+        assert planned.node_id != agent.robot_node and p.visibility[planned.node_id][cell]
+    else:
+        assert planned.node_id == best  # not one hop along a path: the goal itself
+
+
+def test_random_draws_uniformly_from_the_other_nodes():
+    from scipy.stats import chisquare
+
+    agent = make_agent(_cfg(prior="uniform"))
+    agent.set_planner(PlannerConfig(type="random"))
+    agent.prepare_planning()
+    n, here = agent.problem.num_nodes, agent.robot_node
+    assert n >= 4
+    draws = [agent.planner._move(agent).node for _ in range(200 * (n - 1))]
+    counts = np.bincount(draws, minlength=n)
+    assert counts[here] == 0
+    others = np.delete(counts, here)
+    assert (others > 0).all()
+    assert chisquare(others).pvalue > 1e-3  # seeded: deterministic

@@ -26,6 +26,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from genmos.config import ViewGraphConfig
 
@@ -305,17 +306,18 @@ def _coverage_pick(occupancy, beliefs, robot_grid, cand_grid, pool, reach_cells,
     return [int(pool[r - 1]) for r in chosen_rows]
 
 
-def _look_quats() -> list[np.ndarray]:
-    """Quaternions (x, y, z, w) of 6 views along +-x, +-y, +-z (camera looks along its +x)."""
-    s = np.sqrt(0.5)
-    return [
-        np.array([0.0, 0.0, 0.0, 1.0]),  # +x
-        np.array([0.0, 0.0, 1.0, 0.0]),  # -x (yaw 180)
-        np.array([0.0, 0.0, s, s]),  # +y (yaw 90)
-        np.array([0.0, 0.0, -s, s]),  # -y (yaw -90)
-        np.array([0.0, -s, 0.0, s]),  # +z (pitch up: rotate -90 about y)
-        np.array([0.0, s, 0.0, s]),  # -z
+_S = float(np.sqrt(0.5))
+# the 6 axis views of node visibility (camera looks along its +x), quaternions (x, y, z, w)
+_LOOKS = Rotation.from_quat(
+    [
+        [0.0, 0.0, 0.0, 1.0],  # +x
+        [0.0, 0.0, 1.0, 0.0],  # -x (yaw 180)
+        [0.0, 0.0, _S, _S],  # +y (yaw 90)
+        [0.0, 0.0, -_S, _S],  # -y (yaw -90)
+        [0.0, -_S, 0.0, _S],  # +z (pitch up: rotate -90 about y)
+        [0.0, _S, 0.0, _S],  # -z
     ]
+)
 
 
 def node_visibility(region, occupancy, position_world, far_m: float, occlusion: bool = True) -> bytearray:
@@ -332,24 +334,10 @@ def node_visibility(region, occupancy, position_world, far_m: float, occlusion: 
     cam = FrustumCamera(fov_deg=100.0, aspect=1.0, near=0.0, far=float(far_m))
     out = np.zeros(S * S * S, dtype=np.uint8)
     pos = np.asarray(position_world, dtype=float)
-    rq = np.asarray(region.rotation, dtype=float)
-    for q in _look_quats():
-        pose = np.concatenate([pos, _quat_mul(rq, q)])
+    for q in (Rotation.from_quat(region.rotation) * _LOOKS).as_quat():
+        pose = np.concatenate([pos, q])
         vis, _ = cam.visible_keys(region, occupancy, pose, occlusion=occlusion)
         if len(vis):
             vis = np.asarray(vis, dtype=np.int64)
             out[(vis[:, 0] * S + vis[:, 1]) * S + vis[:, 2]] = 1
     return bytearray(out.tobytes())
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return np.array(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ]
-    )

@@ -483,12 +483,16 @@ class SearchAgent:
     def _find_targets(self) -> tuple[list[str], dict[str, np.ndarray]]:
         masses = {}
         best_cell = {}
+        seen: dict[tuple, np.ndarray] = {}  # one ray cast per distinct (camera, occlusion)
         for oid in self._ids:
             if oid in self._found:
                 continue
-            vis, _ = self.cameras[oid].visible_keys(
-                self.region, self.occupancy, self._pose, occlusion=self.occlusion[oid]
-            )
+            view = (self.cameras[oid], self.occlusion[oid])
+            if view not in seen:
+                seen[view] = self.cameras[oid].visible_keys(
+                    self.region, self.occupancy, self._pose, occlusion=view[1]
+                )[0]
+            vis = seen[view]
             labeled = self._last_labeled.get(oid)  # seen by the last detection, occluded or not
             if labeled is not None:
                 S = self.region.octree_size

@@ -23,6 +23,7 @@ _BENCHES = {
     "planner": ("genmos.bench.planner", "planner simulations per second and plan time"),
     "server": ("genmos.bench.server", "RPC latencies over loopback"),
     "thesis": ("genmos.bench.thesis", "the thesis simulation table"),
+    "suite": ("genmos.bench.suite", "every scene x every planner type, paired seeds, into docs/benchmarks.md"),
 }
 
 

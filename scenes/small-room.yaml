@@ -2,6 +2,7 @@ version: 1
 name: small-room
 # A small fast scene for CI: a 1.6 x 1.6 x 1.2 m region (octree 16 at 0.1 m), one table,
 # two 0.1 m cubes at fixed placements (trial k uses entry k mod 3).
+# Hard because: it is not - a perfect detector in a small room; it checks that everything runs.
 region: {center: [0.0, 0.0, 0.5], size: [1.6, 1.6, 1.2]}   # z from -0.1 to 1.1
 robot:
   start: {position: [-0.7, 0.0, 0.9], yaw_deg: 0, pitch_deg: 25}

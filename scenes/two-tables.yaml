@@ -6,6 +6,8 @@ name: two-tables
 # also under the tables) at random from each trial's seed. Surface heights (floor -0.01,
 # tables 0.76, shelf 0.05 / 0.47 / 0.97 / 1.47) sit in the upper part of a 0.1 m voxel layer,
 # so that a cube resting on one has its center in the free layer above it.
+# Hard because: the board hides each table's side from the other, targets under a table are
+# seen only from low viewpoints, and the detector misses a visible target one look in ten.
 region: {center: [0.0, 0.0, 1.1], size: [3.2, 3.2, 2.4]}   # z from -0.1 (one 0.1 m layer below the floor) to 2.3
 robot:
   start: {position: [-1.3, 0.0, 1.2], yaw_deg: 0, pitch_deg: 20}

@@ -5,6 +5,11 @@ with ``octree_size * res`` covering the region's largest side; camera and
 detector from the scene; the view graph's reachable box from ``robot.reach``;
 the prior per object from ``prior``: ``uniform``, ``occupancy`` (the thesis'
 occupancy-based prior), or ``groundtruth`` (the trial's true positions).
+
+The detector rates the agent is given are :func:`agent_rates`: a ``genmos sim
+--agent-true-positive / --agent-false-positive`` flag, else the scene's
+``agent_detector``, else the simulator's true rates (``detector``) - so a
+scene or a flag can make the agent's model miscalibrated.
 """
 
 from __future__ import annotations
@@ -18,7 +23,23 @@ from genmos.config import AgentConfig, load_agent_config
 from genmos.sim.scene import Scene, SceneError
 
 PRIORS = ("uniform", "occupancy", "groundtruth")
-PLANNERS = ("pouct", "greedy", "random")
+
+
+def planner_types() -> list[str]:
+    """Planner type names the planner registry holds (``genmos.planner.PLANNERS``), in its order."""
+    from genmos.planner import PLANNERS
+
+    return list(PLANNERS)
+
+
+def agent_rates(scene: Scene, true_positive: float | None = None,
+                false_positive: float | None = None) -> tuple[float, float]:
+    """(true_positive, false_positive) of the agent's detector model: the arguments when given, else the
+    scene's ``agent_detector`` entries, else the simulator's true rates."""
+    tp = true_positive if true_positive is not None else scene.agent_detector.true_positive
+    fp = false_positive if false_positive is not None else scene.agent_detector.false_positive
+    return (scene.detector.true_positive if tp is None else float(tp),
+            scene.detector.false_positive if fp is None else float(fp))
 
 
 def octree_size_for(region_size, res: float) -> int:
@@ -32,8 +53,10 @@ def octree_size_for(region_size, res: float) -> int:
 
 def agent_config_dict(scene: Scene, positions: dict[str, np.ndarray] | None, prior: str = "occupancy",
                       res: float = 0.1, octree_size: int | None = None, planner: dict | None = None,
-                      seed: int = 0) -> dict:
-    """The agent config of ``scene`` as a plain dict (validated by :func:`genmos.config.load_agent_config`)."""
+                      seed: int = 0, agent_true_positive: float | None = None,
+                      agent_false_positive: float | None = None) -> dict:
+    """The agent config of ``scene`` as a plain dict (validated by :func:`genmos.config.load_agent_config`);
+    detector rates per :func:`agent_rates`."""
     if prior not in PRIORS:
         raise ValueError(f"prior must be one of {PRIORS}, got {prior!r}")
     if prior == "groundtruth" and positions is None:
@@ -41,6 +64,7 @@ def agent_config_dict(scene: Scene, positions: dict[str, np.ndarray] | None, pri
     size = octree_size or octree_size_for(scene.region_size, res)
     cam = scene.camera
     det = scene.detector
+    tp, fp = agent_rates(scene, agent_true_positive, agent_false_positive)
     objects = []
     for ob in scene.objects:
         entry: dict = {"id": ob.id, "size": [float(s) for s in ob.size]}
@@ -61,7 +85,7 @@ def agent_config_dict(scene: Scene, positions: dict[str, np.ndarray] | None, pri
         "detectors": {
             ob.id: {
                 "fov_deg": cam.fov_deg, "aspect": cam.aspect, "near": cam.near, "far": cam.far,
-                "true_positive": det.true_positive, "false_positive": det.false_positive,
+                "true_positive": tp, "false_positive": fp,
                 "occlusion": det.occlusion,
             }
             for ob in scene.objects

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from genmos.errors import InvalidConfigError
-from genmos.sim.agent_config import PLANNERS, PRIORS
+from genmos.sim.agent_config import PRIORS, planner_types
 
 
 def _positive(kind):
@@ -33,10 +33,21 @@ def _positive(kind):
     return parse
 
 
+def _rate(text: str) -> float:
+    """argparse type: a probability in [0, 1]."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {text}")
+    return v
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", required=True, type=Path, help="scene YAML (format version 1)")
     p.add_argument("--config", type=Path, default=None, help="agent config YAML (default: derived from the scene)")
-    p.add_argument("--planner", choices=PLANNERS, default="pouct")
+    p.add_argument("--planner", choices=planner_types(), default="pouct")
     p.add_argument("--prior", choices=PRIORS, default=None,
                    help="default: occupancy; with --config: the config's own priors unless given")
     p.add_argument("--trials", type=_positive(int), default=1)
@@ -49,6 +60,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--num-sims", type=_positive(int), default=None, help="POUCT simulations per PlanAction (overrides time)")
     p.add_argument("--max-steps", type=_positive(int), default=200, help="actions per trial at most")
     p.add_argument("--depth-cloud", action="store_true", help="send the depth camera's points with each observation")
+    p.add_argument("--agent-true-positive", type=_rate, default=None,
+                   help="the agent's detector true positive rate (default: the scene's agent_detector, else its true rate)")
+    p.add_argument("--agent-false-positive", type=_rate, default=None,
+                   help="the agent's detector false positive rate (default: the scene's agent_detector, else its true rate)")
+    p.add_argument("--place", choices=("surface", "free"), default=None,
+                   help="replace every object's placement with this one (default: the scene's)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no per-trial JSON on stdout")
 
 
@@ -97,7 +114,9 @@ def run(args) -> int:
     prior = args.prior if args.prior is not None or args.config else "occupancy"
     spec = TrialSpec(planner=args.planner, prior=prior, res=args.res, octree_size=args.octree_size,
                      planner_params=planner_params(args), max_steps=args.max_steps, depth_cloud=args.depth_cloud,
-                     config_yaml=args.config.read_text() if args.config else None)
+                     config_yaml=args.config.read_text() if args.config else None,
+                     agent_true_positive=args.agent_true_positive, agent_false_positive=args.agent_false_positive,
+                     place=args.place)
     seeds = [args.seed + k for k in range(args.trials)]
     out_file = None
     if args.json_out:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from genmos.sim.agent_config import PLANNERS, PRIORS
+from genmos.sim.agent_config import PRIORS, planner_types
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[2]
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", type=Path, default=REPO / "scenes" / "two-tables.yaml")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--planner", choices=PLANNERS, default="pouct")
+    p.add_argument("--planner", choices=planner_types(), default="pouct")
     p.add_argument("--prior", choices=PRIORS, default="occupancy")
     p.add_argument("--server", default=None, help="address of a running server (default: in-process)")
     p.add_argument("--out", type=Path, default=Path("out") / "demo.png", help="picture to write")

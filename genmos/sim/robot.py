@@ -15,6 +15,7 @@ import numpy as np
 
 from genmos.client.types import Box3D, Detection, Find, MoveViewpoint, Observation, Pose
 from genmos.sim import geometry as geo
+from genmos.sim.motion import MotionPlanner
 from genmos.sim.scene import Scene
 
 # 3 x 3 x 3 sample points over 80% of a target's box, in units of its half extents
@@ -53,6 +54,25 @@ class SimWorld:
             if len(pts):
                 self.env_points = pts
                 self.env_grid = geo.VoxelGrid(pts, self.res)
+        self._motion: MotionPlanner | None = None
+        # a Find is correct only where the declared location lies in the target's box grown by this
+        self.find_tolerance = float(self.res if scene.find_tolerance is None else scene.find_tolerance)
+
+    @property
+    def motion(self) -> MotionPlanner:
+        """The scene's motion planner (built on first use: its grid graph costs a few ms to seconds)."""
+        if self._motion is None:
+            self._motion = MotionPlanner(self.scene, self.env_points)
+        return self._motion
+
+    def location_matches(self, object_id: str, location) -> bool:
+        """True when ``location`` (world (3,)) lies inside ``object_id``'s true box grown by ``find_tolerance``."""
+        if location is None:
+            return False
+        k = self.object_ids.index(object_id)
+        p = np.asarray(location, dtype=np.float64)
+        t = self.find_tolerance
+        return bool(np.all(p >= self.object_min[k] - t - 1e-9) and np.all(p <= self.object_max[k] + t + 1e-9))
 
     # ------------------------------------------------------------------ visibility
     def visible(self, position, quat, occlusion: bool | None = None) -> dict[str, bool]:
@@ -140,21 +160,30 @@ class StepRecord:
     detected: tuple[str, ...] = ()
     found: tuple[str, ...] = ()
     clipped: bool = False
+    failed: bool = False  # a move whose goal is unreachable (the robot stayed)
+    path: np.ndarray | None = None  # (K, 3) waypoints the camera drove through
 
 
 class SimRobot:
     """A simulated camera robot over a :class:`SimWorld`; implements the ``Robot`` protocol.
 
-    - ``move_to`` clips the goal position to the scene's reach box, then takes
-      ``distance / linear + rotation angle / angular`` simulated seconds (``motion_time_s``);
-      a clipped move still succeeds (True; the loop reports the pose actually reached) and is
-      counted in ``clipped_moves``.
+    - ``move_to`` clips the goal position to the scene's reach box, plans a collision-free path to it
+      (:class:`genmos.sim.motion.MotionPlanner`: the scene's own free space, ``robot.clearance``,
+      a free-flying camera or a mobile base) and takes ``path length / linear + rotation angle /
+      angular`` simulated seconds (``motion_time_s``; ``path_length_m`` adds the path's length).
+      A clipped move still succeeds (True; the loop reports the pose actually reached) and is
+      counted in ``clipped_moves``. An unreachable goal (inside an obstacle grown by the
+      clearance, or no path) is a failed move: the robot stays, ``move_to`` returns False and
+      ``failed_moves`` counts it.
     - ``observe`` reports each target that is visible (see :meth:`SimWorld.visible`) with
       probability ``true_positive``; each target not seen gets a false positive with probability
       ``false_positive`` somewhere in the frustum. With ``boxes`` a detection carries a box of the
       target's size whose center has Gaussian noise of ``box_noise`` m per axis; otherwise label-only.
       With ``depth_cloud`` each observation carries the depth camera's points.
-    - ``signal_find`` confirms the declared ids that are visible from the current pose (ground truth).
+    - ``signal_find`` confirms a declared id only when that target is visible from the current pose
+      (the detector's test, without its randomness) and the declared location lies inside its true
+      box grown by ``world.find_tolerance``; every other declared id is a false find
+      (``false_finds``; ``false_find_reasons`` counts "not_visible" / "wrong_location").
     """
 
     def __init__(self, world: SimWorld, rng: np.random.Generator, box_noise: float = 0.01,
@@ -175,6 +204,8 @@ class SimRobot:
         self.records: list[StepRecord] = []
         self.stopped = False
         self.clipped_moves = 0
+        self.failed_moves = 0
+        self.false_find_reasons = {"not_visible": 0, "wrong_location": 0}
 
     # ------------------------------------------------------------------ Robot protocol
     def camera_pose(self) -> Pose:
@@ -205,20 +236,31 @@ class SimRobot:
         clipped = bool(np.any(np.abs(clipped_goal - goal) > 1e-6))
         quat = np.asarray(action.goal.orientation, dtype=np.float64)
         quat = quat / np.linalg.norm(quat)
-        dist = float(np.linalg.norm(clipped_goal - self.position))
+        path = self.world.motion.plan(self.position, clipped_goal)
+        if path is None:
+            self.failed_moves += 1
+            self.records.append(StepRecord("move", self.camera_pose(), clipped=clipped, failed=True))
+            return False
         angle = geo.rotation_angle(self.orientation, quat)
-        self.motion_time_s += dist / self.scene.linear_speed + angle / self.scene.angular_speed
-        self.path_length_m += dist
+        self.motion_time_s += path.length_m / self.scene.linear_speed + angle / self.scene.angular_speed
+        self.path_length_m += path.length_m
         self.position = clipped_goal
         self.orientation = tuple(float(x) for x in quat)
         self.trajectory.append(self.camera_pose().as_array())
-        self.records.append(StepRecord("move", self.camera_pose(), clipped=clipped))
+        self.records.append(StepRecord("move", self.camera_pose(), clipped=clipped, path=path.points))
         self.clipped_moves += int(clipped)
         return True
 
     def signal_find(self, action: Find) -> list[str]:
         vis = self.world.visible(self.position, self.orientation)
-        confirmed = [i for i in action.object_ids if vis.get(i, False)]
+        confirmed = []
+        for i in action.object_ids:
+            if not vis.get(i, False):
+                self.false_find_reasons["not_visible"] += 1
+            elif not self.world.location_matches(i, action.locations.get(i)):
+                self.false_find_reasons["wrong_location"] += 1
+            else:
+                confirmed.append(i)
         self.false_finds += len(action.object_ids) - len(confirmed)
         for i in confirmed:
             if i not in self.found:

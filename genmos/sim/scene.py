@@ -1,4 +1,5 @@
-"""Simulated scenes: the YAML format version 1 of DESIGN.md ("Simulated scenes").
+"""Simulated scenes: the YAML format version 1 of DESIGN.md ("Simulated scenes"), with the optional
+keys of docs/simulator.md (robot base, clearance, Find tolerance, the agent's detector, ``extends``).
 
 :func:`load_scene` parses and validates a scene file. Every error is a
 :class:`SceneError` whose message names the file, the YAML line and the bad
@@ -12,6 +13,7 @@ world z from +x, positive pitch looks down).
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,10 +24,22 @@ from genmos.errors import InvalidConfigError
 
 FORMAT_VERSION = 1
 _EPS = 1e-9
+_REPO = Path(__file__).resolve().parents[2]
+DATA_PREFIX = "$GENMOS_DATA/"
+
+
+def shared_data_dir() -> Path:
+    """Where ``$GENMOS_DATA/`` paths point: env ``GENMOS_DATA``, else ``<repo>/../shared/data``."""
+    env = os.environ.get("GENMOS_DATA")
+    return Path(env) if env else _REPO.parent / "shared" / "data"
 
 
 class SceneError(InvalidConfigError):
     """A scene file does not validate; the message names the file, line and key."""
+
+
+class SceneDataMissing(SceneError):
+    """A file the scene refers to (``environment_cloud``, ``extends``) does not exist (e.g. shared data absent)."""
 
 
 @dataclass(frozen=True)
@@ -69,6 +83,27 @@ class DetectorSpec:
 
 
 @dataclass(frozen=True)
+class BaseSpec:
+    """How the camera moves. ``free``: a free-flying camera (an arm's workspace; any collision-free 3D
+    path in the reach box). ``mobile``: the camera rides a base, a vertical cylinder of ``radius`` from
+    ``floor`` to ``height`` (m) that drives on the floor around every obstacle reaching into that
+    height band; the camera's height changes along a mast within ``robot.reach``."""
+
+    type: str = "free"  # "free" | "mobile"
+    radius: float = 0.25
+    height: float = 0.5
+    floor: float = 0.0
+
+
+@dataclass(frozen=True)
+class AgentDetectorSpec:
+    """The detector rates the agent is told (a miscalibrated model); None fields = the true rates."""
+
+    true_positive: float | None = None
+    false_positive: float | None = None
+
+
+@dataclass(frozen=True)
 class Scene:
     """A validated scene (format version 1). ``environment_cloud`` is the loaded (N, 3) float32 cloud or None."""
 
@@ -90,6 +125,12 @@ class Scene:
     budget_s: float
     environment_cloud: np.ndarray | None = field(default=None, compare=False, repr=False)
     environment_cloud_path: Path | None = None
+    base: BaseSpec = BaseSpec()
+    clearance: float = 0.05  # m, between the camera (or base) and every obstacle along a path
+    path_res: float = 0.1  # m, cell edge of the motion planner's grid
+    find_tolerance: float | None = None  # m the target's box grows for a correct Find; None = one octree cell
+    agent_detector: AgentDetectorSpec = AgentDetectorSpec()
+    comment: str = ""  # the scene file's leading comment block (what makes it hard)
 
     @property
     def region_min(self) -> np.ndarray:
@@ -202,12 +243,23 @@ def _string(ctx: _Ctx, value, path: tuple) -> str:
     return value
 
 
-def _load_cloud(ctx: _Ctx, path_value: str, base: Path | None, key_path: tuple) -> tuple[np.ndarray, Path]:
-    p = Path(path_value)
-    if not p.is_absolute() and base is not None:
-        p = base / p
+def _resolve(ctx: _Ctx, path_value: str, base: Path | None, key_path: tuple) -> Path:
+    """A referenced file: ``$GENMOS_DATA/...`` (see :func:`shared_data_dir`), absolute, or relative to the
+    scene file. SceneDataMissing when it does not exist."""
+    if path_value.startswith(DATA_PREFIX):
+        p = shared_data_dir() / path_value[len(DATA_PREFIX):]
+    else:
+        p = Path(path_value)
+        if not p.is_absolute() and base is not None:
+            p = base / p
     if not p.exists():
-        raise ctx.error(key_path, f"file not found: {p}")
+        e = ctx.error(key_path, f"file not found: {p}")
+        raise SceneDataMissing(str(e))
+    return p
+
+
+def _load_cloud(ctx: _Ctx, path_value: str, base: Path | None, key_path: tuple) -> tuple[np.ndarray, Path]:
+    p = _resolve(ctx, path_value, base, key_path)
     suffix = p.suffix.lower()
     try:
         if suffix == ".npy":
@@ -233,7 +285,44 @@ def _load_cloud(ctx: _Ctx, path_value: str, base: Path | None, key_path: tuple) 
 
 
 # --------------------------------------------------------------------------- loader
-_TOP_KEYS = {"version", "name", "region", "robot", "obstacles", "environment_cloud", "objects", "detector", "budget_s"}
+_TOP_KEYS = {"version", "name", "region", "robot", "obstacles", "environment_cloud", "objects", "detector", "budget_s",
+             "find_tolerance", "agent_detector", "extends"}
+
+
+def _leading_comment(text: str) -> str:
+    """The comment lines of a scene file before its first key after ``name`` (joined, '#' stripped)."""
+    out = []
+    for ln in text.splitlines():
+        t = ln.strip()
+        if t.startswith("#"):
+            out.append(t.lstrip("#").strip())
+        elif t and not t.startswith(("version", "name")) and out:
+            break
+    return " ".join(x for x in out if x)
+
+
+def _merge_base(ctx: _Ctx, data: dict, base_dir: Path | None) -> dict:
+    """``extends: FILE``: FILE's top-level keys, each replaced wholesale by this file's (FILE validated first;
+    its relative ``environment_cloud`` is resolved against FILE's folder)."""
+    ref = _string(ctx, data["extends"], ("extends",))
+    path = _resolve(ctx, ref, base_dir, ("extends",))
+    load_scene(path)  # a broken base reports its own file and line
+    btext = path.read_text()
+    _Ctx(str(path), btext)
+    bdata = yaml.safe_load(btext)
+    if "extends" in bdata:
+        raise ctx.error(("extends",), f"{path} itself uses extends (one level only)")
+    if bdata.get("environment_cloud") is not None:
+        cloud = str(bdata["environment_cloud"])
+        if not cloud.startswith(DATA_PREFIX) and not Path(cloud).is_absolute():
+            bdata["environment_cloud"] = str(path.resolve().parent / cloud)
+    bdata.pop("name", None)  # the name is this file's (its stem by default)
+    merged = {**bdata, **{k: v for k, v in data.items() if k != "extends"}}
+    line = ctx.lines.get(("extends",), 1)
+    for k in merged:
+        if k not in data:
+            ctx.lines[(k,)] = line  # an inherited key's errors point at the extends line
+    return merged
 
 
 def load_scene(source: str | Path, text: str | None = None) -> Scene:
@@ -256,7 +345,12 @@ def load_scene(source: str | Path, text: str | None = None) -> Scene:
         scene_path = None
     ctx = _Ctx(name_src, text)
     data = yaml.safe_load(text)
-    data = _mapping(ctx, data, (), _TOP_KEYS, {"version", "region", "robot", "objects"})
+    data = _mapping(ctx, data, (), _TOP_KEYS)
+    if "extends" in data:
+        data = _merge_base(ctx, data, base)
+    for k in ("version", "region", "robot", "objects"):
+        if k not in data:
+            raise ctx.error((), f"missing required key '{k}'")
 
     version = data["version"]
     if version != FORMAT_VERSION or isinstance(version, bool):
@@ -269,7 +363,8 @@ def load_scene(source: str | Path, text: str | None = None) -> Scene:
     rmin = np.asarray(center) - 0.5 * np.asarray(size)
     rmax = np.asarray(center) + 0.5 * np.asarray(size)
 
-    robot = _mapping(ctx, data["robot"], ("robot",), {"start", "camera", "speed", "reach"}, {"start"})
+    robot = _mapping(ctx, data["robot"], ("robot",), {"start", "camera", "speed", "reach", "base", "clearance",
+                                                       "path_res"}, {"start"})
     start = _mapping(ctx, robot["start"], ("robot", "start"), {"position", "yaw_deg", "pitch_deg"}, {"position"})
     start_pos = _vec3(ctx, start["position"], ("robot", "start", "position"))
     yaw = _number(ctx, start.get("yaw_deg", 0.0), ("robot", "start", "yaw_deg"))
@@ -298,6 +393,25 @@ def load_scene(source: str | Path, text: str | None = None) -> Scene:
             raise ctx.error(("robot", "reach", "max"), "must be above reach.min on every axis")
     else:
         reach_min, reach_max = tuple(map(float, rmin)), tuple(map(float, rmax))
+
+    bp = ("robot", "base")
+    raw_base = robot.get("base", {})
+    if isinstance(raw_base, str):
+        raw_base = {"type": raw_base}
+    bmap = _mapping(ctx, raw_base, bp, {"type", "radius", "height", "floor"})
+    btype = bmap.get("type", "free")
+    if btype not in ("free", "mobile"):
+        raise ctx.error(bp + ("type",), f"must be 'free' or 'mobile', got {btype!r}")
+    base_spec = BaseSpec(
+        type=btype,
+        radius=_number(ctx, bmap.get("radius", 0.25), bp + ("radius",), lo=0),
+        height=_number(ctx, bmap.get("height", 0.5), bp + ("height",)),
+        floor=_number(ctx, bmap.get("floor", 0.0), bp + ("floor",)),
+    )
+    if base_spec.height <= base_spec.floor:
+        raise ctx.error(bp + ("height",), f"must be above base.floor ({base_spec.floor}), got {base_spec.height}")
+    clearance = _number(ctx, robot.get("clearance", 0.05), ("robot", "clearance"), lo=0)
+    path_res = _number(ctx, robot.get("path_res", 0.1), ("robot", "path_res"), lo=0.01)
 
     obstacles: list[Obstacle] = []
     raw_obs = data.get("obstacles")
@@ -369,13 +483,24 @@ def load_scene(source: str | Path, text: str | None = None) -> Scene:
         occlusion=_bool(ctx, det.get("occlusion", True), dp + ("occlusion",)),
     )
     budget = _number(ctx, data.get("budget_s", 180.0), ("budget_s",), lo=0, lo_open=True)
+    tol = data.get("find_tolerance")
+    tol = None if tol is None else _number(ctx, tol, ("find_tolerance",), lo=0)
+    ad = _mapping(ctx, data.get("agent_detector") or {}, ("agent_detector",), {"true_positive", "false_positive"})
+    ap = ("agent_detector",)
+    agent_det = AgentDetectorSpec(
+        true_positive=None if ad.get("true_positive") is None else _number(
+            ctx, ad["true_positive"], ap + ("true_positive",), lo=0, hi=1),
+        false_positive=None if ad.get("false_positive") is None else _number(
+            ctx, ad["false_positive"], ap + ("false_positive",), lo=0, hi=1, hi_open=True),
+    )
 
     return Scene(
         name=name, path=scene_path, region_center=center, region_size=size,
         start_position=start_pos, start_yaw_deg=yaw, start_pitch_deg=pitch, camera=camera,
         linear_speed=linear, angular_speed=angular, reach_min=reach_min, reach_max=reach_max,
         obstacles=tuple(obstacles), objects=tuple(objects), detector=detector, budget_s=budget,
-        environment_cloud=cloud, environment_cloud_path=cloud_path,
+        environment_cloud=cloud, environment_cloud_path=cloud_path, base=base_spec, clearance=clearance,
+        path_res=path_res, find_tolerance=tol, agent_detector=agent_det, comment=_leading_comment(text),
     )
 
 

@@ -9,6 +9,7 @@ simulated motion time (the thesis' "total system time" without visualization).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -23,7 +24,8 @@ from genmos.sim.robot import SimRobot, SimWorld
 from genmos.sim.scene import Scene, place_objects
 
 RESULT_KEYS = ("scene", "planner", "prior", "seed", "success", "found", "num_objects", "false_finds", "steps",
-               "path_length_m", "planning_time_s", "total_time_s")
+               "path_length_m", "planning_time_s", "total_time_s", "motion_time_s", "failed_moves",
+               "false_find_reasons", "agent_true_positive", "agent_false_positive", "reason")
 
 
 @dataclass
@@ -38,6 +40,9 @@ class TrialSpec:
     config_yaml: str | None = None  # an explicit agent config (else derived from the scene)
     max_steps: int = 200
     depth_cloud: bool = False  # send the depth camera's points with every observation
+    agent_true_positive: float | None = None  # the agent's detector model (None: scene's agent_detector / true)
+    agent_false_positive: float | None = None
+    place: str | None = None  # "surface" | "free": replaces every object's placement (None: the scene's)
 
 
 @dataclass
@@ -51,11 +56,22 @@ class TrialOutcome:
     positions: dict[str, np.ndarray]
 
 
+def with_placement(scene: Scene, place: str | None) -> Scene:
+    """``scene`` with every object placed by ``place`` (``surface`` | ``free``); unchanged for None."""
+    if place is None:
+        return scene
+    if place not in ("surface", "free"):
+        raise InvalidConfigError(f"place must be 'surface' or 'free', got {place!r}")
+    objs = tuple(dataclasses.replace(o, position=None, positions=None, place=place) for o in scene.objects)
+    return dataclasses.replace(scene, objects=objs)
+
+
 def _config_for(scene: Scene, positions: dict[str, np.ndarray], spec: TrialSpec, seed: int) -> str:
     planner = {"type": spec.planner, **spec.planner_params}
     if spec.config_yaml is None:
         return agent_config_yaml(scene, positions, prior=spec.prior, res=spec.res, octree_size=spec.octree_size,
-                                 planner=planner, seed=seed)
+                                 planner=planner, seed=seed, agent_true_positive=spec.agent_true_positive,
+                                 agent_false_positive=spec.agent_false_positive)
     try:
         cfg = yaml.safe_load(spec.config_yaml)
     except yaml.YAMLError as e:
@@ -73,8 +89,23 @@ def _config_for(scene: Scene, positions: dict[str, np.ndarray], spec: TrialSpec,
             ob["prior"] = {"type": spec.prior}
         if isinstance(cfg.get("search_region"), dict):
             cfg["search_region"]["prior_from_occupancy"] = spec.prior == "occupancy"
+    rates = {k: v for k, v in (("true_positive", spec.agent_true_positive),
+                                ("false_positive", spec.agent_false_positive)) if v is not None}
+    if rates:  # a miscalibration flag replaces the file's rates for every object
+        dets = cfg.setdefault("detectors", {}) or {}
+        cfg["detectors"] = dets
+        for ob in cfg.get("objects", []):
+            dets[ob["id"]] = {**(dets.get(ob["id"]) or {}), **rates}
     load_agent_config(cfg)  # raises InvalidConfigError naming the key, before any trial starts
     return yaml.safe_dump(cfg, sort_keys=False)
+
+
+def _agent_rates(config_yaml: str) -> tuple[float | None, float | None]:
+    """The agent's detector (true, false) positive rates when every object has the same ones, else None."""
+    cfg = load_agent_config(yaml.safe_load(config_yaml))
+    tps = {cfg.detector(o.id).true_positive for o in cfg.objects}
+    fps = {cfg.detector(o.id).false_positive for o in cfg.objects}
+    return (tps.pop() if len(tps) == 1 else None, fps.pop() if len(fps) == 1 else None)
 
 
 def config_prior(config_yaml: str) -> str:
@@ -96,17 +127,21 @@ def run_trial(client, scene: Scene, spec: TrialSpec, seed: int, trial: int = 0, 
     Object placement and the robot's detector noise are seeded from ``seed``; trial ``trial``
     uses entry ``trial mod len`` of ``positions`` lists. The loop stops when every target is
     found, after ``spec.max_steps`` steps, or when planning + update + motion time exceeds
-    ``scene.budget_s``. ``success`` = every target correctly found within the budget.
+    ``scene.budget_s``. ``success`` = every target correctly found within the budget. A move the
+    robot declines (unreachable goal) is reported aborted and the loop plans again (the budget and
+    ``max_steps`` still bound the trial).
     """
     from genmos.client.loop import SearchLoop
 
+    scene = with_placement(scene, spec.place)
     positions = place_objects(scene, seed, trial)
     world = SimWorld(scene, positions, res=spec.res)
     robot = SimRobot(world, np.random.default_rng([seed, 1]), depth_cloud=spec.depth_cloud)
     config_yaml = _config_for(scene, positions, spec, seed)
     robot_id = robot_id or f"sim-{scene.name}-{seed}"
     step_cb = (lambda *a, **kw: on_step(robot, *a, **kw)) if on_step is not None else None
-    loop_kwargs = {"max_steps": spec.max_steps, "time_budget_s": scene.budget_s, "on_step": step_cb}
+    loop_kwargs = {"max_steps": spec.max_steps, "time_budget_s": scene.budget_s, "on_step": step_cb,
+                   "retry_failed_moves": spec.max_steps}
     if keep_agent:
         loop_kwargs["keep_agent"] = True
     loop = SearchLoop(client, robot, robot_id, config_yaml, planner={"type": spec.planner, **spec.planner_params},
@@ -114,6 +149,7 @@ def run_trial(client, scene: Scene, spec: TrialSpec, seed: int, trial: int = 0, 
     result = loop.run()
     found = [i for i in scene.object_ids if i in set(result.found)]
     total = float(result.planning_time_s + result.update_time_s + robot.motion_time_s)
+    rates = _agent_rates(config_yaml)
     record = {
         "scene": scene.name,
         "planner": spec.planner,
@@ -127,6 +163,12 @@ def run_trial(client, scene: Scene, spec: TrialSpec, seed: int, trial: int = 0, 
         "path_length_m": round(float(robot.path_length_m), 4),
         "planning_time_s": round(float(result.planning_time_s), 4),
         "total_time_s": round(total, 4),
+        "motion_time_s": round(float(robot.motion_time_s), 4),
+        "failed_moves": int(robot.failed_moves),
+        "false_find_reasons": dict(robot.false_find_reasons),
+        "agent_true_positive": rates[0],
+        "agent_false_positive": rates[1],
+        "reason": result.reason,
     }
     return TrialOutcome(record, robot, result, config_yaml, positions)
 

@@ -113,10 +113,12 @@ def test_false_positives_land_in_view():
 
 def test_signal_find_is_ground_truth():
     r = make()
-    assert r.signal_find(Find("f", ("a", "b"))) == ["b"]
+    at = {"a": (1.0, 0.0, 1.0), "b": (0.5, 1.0, 1.0)}
+    assert r.signal_find(Find("f", ("a", "b"), at)) == ["b"]  # a is behind the wall
     assert r.false_finds == 1 and r.found == ["b"]
+    assert r.false_find_reasons == {"not_visible": 1, "wrong_location": 0}
     move(r, (0.2, -1.0, 1.0), geo.look_at_quat([0.2, -1, 1], [1, 0, 1]))
-    assert r.signal_find(Find("f2", ("a",))) == ["a"]
+    assert r.signal_find(Find("f2", ("a",), at)) == ["a"]
     assert r.found == ["b", "a"]
 
 

@@ -277,7 +277,7 @@ def run(args) -> int:
     summary = {"type": "suite", "trials": args.trials, "seeds": [seeds[0], seeds[-1]], "planners": planners,
                "scenes": [sc.name for _, sc in scenes], "skipped": skipped, "settings": settings,
                "jobs": args.jobs, **result}
-    print(json.dumps(summary, default=_json_default))
+    print(json.dumps(_clean(summary)))
     cmd = _command(args)
     if not args.no_plot:
         plot(result, [sc.name for _, sc in scenes], planners, args.plot)
@@ -286,10 +286,15 @@ def run(args) -> int:
     return 0
 
 
-def _json_default(o):
+def _clean(o):
+    """JSON-safe copy: tuples as lists, NaN / inf as null."""
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
     if isinstance(o, float) and not math.isfinite(o):
         return None
-    raise TypeError(type(o).__name__)
+    return o
 
 
 def _command(args) -> str:
@@ -323,16 +328,16 @@ def markdown(summary: dict, scenes, cmd: str, plot_path: Path | None, doc: Path)
     """The suite section body: setup line, one row per (scene, planner), the paired comparisons, the suite line."""
     cells, paired, suite = summary["cells"], summary["paired"], summary["suite"]
     lines = [
-        f"Measured {dt.date.today().isoformat()} with `{cmd}` ({summary['trials']} trials per scene and planner, "
+        (f"Measured {dt.date.today().isoformat()} with `{cmd}` ({summary['trials']} trials per scene and planner, "
         f"seeds {summary['seeds'][0]}..{summary['seeds'][1]}, paired across planners; prior "
         f"{summary['settings']['prior']}; Python {platform.python_version()}, {platform.machine()}, "
         f"{os.cpu_count()} cores shared with other sessions). Success: every target correctly found within the "
         "budget, with its 95% Wilson interval. Times are mean ± std over trials; total = planning + belief "
         "update (RPC round trips) + simulated motion along the collision-free path. \"capped\" counts a failed "
-        "trial at the scene's budget. Scenes: docs/simulator.md.",
+        "trial at the scene's budget. Scenes: docs/simulator.md."),
         "",
-        "| scene | planner | n | success | total s | capped total s | length m | planning s | steps "
-        "| false finds | failed moves |",
+        ("| scene | planner | n | success | total s | capped total s | length m | planning s | steps "
+        "| false finds | failed moves |"),
         "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for _, sc in scenes:
@@ -344,8 +349,8 @@ def markdown(summary: dict, scenes, cmd: str, plot_path: Path | None, doc: Path)
                 f"| {_ms(c['planning_time_s'])} | {_ms(c['steps'])} | {_ms(c['false_finds'], 2)} "
                 f"| {_ms(c['failed_moves'], 2)} |")
     if paired:
-        lines += ["", f"Paired difference of capped total time, {REFERENCE} minus baseline, same seeds "
-                  "(negative: POUCT faster), with a 95% t interval:", "",
+        lines += ["", (f"Paired difference of capped total time, {REFERENCE} minus baseline, same seeds "
+                  "(negative: POUCT faster), with a 95% t interval:"), "",
                   "| scene | baseline | n | mean diff s | 95% interval | verdict |", "| --- | --- | ---: | ---: | --- | --- |"]
         for sc_name, per in paired.items():
             for p, d in per.items():
@@ -354,8 +359,8 @@ def markdown(summary: dict, scenes, cmd: str, plot_path: Path | None, doc: Path)
             lines.append(f"| all scenes | {p} | {d['n']} | {d['mean']:+.1f} | {_ci(d)} | {_verdict(d)} |")
     r = suite.get("ratio_to_best_baseline")
     if r:
-        lines += ["", f"Over the {r['scenes']} scenes every planner ran: {REFERENCE}'s mean capped total time is "
-                  f"{r['ratio']:.2f} x the best baseline's ({r['best_baseline']}); issue 9's target is <= 0.8."]
+        lines += ["", (f"Over the {r['scenes']} scenes every planner ran: {REFERENCE}'s mean capped total time is "
+                  f"{r['ratio']:.2f} x the best baseline's ({r['best_baseline']}); issue 9's target is <= 0.8.")]
     if summary["skipped"]:
         lines += ["", "Skipped (data absent): " + ", ".join(s["scene_file"] for s in summary["skipped"]) + "."]
     if plot_path is not None:

@@ -25,7 +25,6 @@ unreachable.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np

@@ -5,7 +5,9 @@ name: arm-label-noisy
 # must localize a target from several overlapping views before its Find is correct, and false
 # detections pull its belief to empty space. One target may sit inside an open bin, visible
 # only from above. A wrist camera on an arm over a 1.6 x 1.6 m table (octree 16 at 0.1 m),
-# range 0.1-1.0 m; the arm moves slowly (0.3 m/s) within its workspace box.
+# range 0.1-1.0 m; the arm moves slowly (0.3 m/s) within its workspace box. A Find counts when
+# the declared location is within 0.2 m of the target's box (find_tolerance; the default, one
+# 0.1 m cell, asks a label-only agent for a precision its detector never gives it).
 region: {center: [0.0, 0.0, 0.5], size: [1.6, 1.6, 1.2]}   # z from -0.1 (the table surface at -0.01) to 1.1
 robot:
   start: {position: [-0.6, -0.6, 0.8], yaw_deg: 45, pitch_deg: 35}
@@ -32,4 +34,5 @@ objects:
   - {id: screwdriver, size: [0.12, 0.04, 0.04], place: surface}
   - {id: tape, size: 0.08, place: surface}
 detector: {true_positive: 0.75, false_positive: 0.05, boxes: false, occlusion: true}
+find_tolerance: 0.2
 budget_s: 120

@@ -4,9 +4,13 @@ Rows: uniform and occupancy priors at octree 16 (res 0.2 m, 0.008 m^3 voxels)
 and 32 (res 0.1 m, 0.001 m^3) with POUCT; the groundtruth prior with POUCT;
 occupancy-32 with Random and with Greedy. Every row runs the same seeds
 (trial k: seed S + k), on ``scenes/two-tables.yaml`` and, when present, the
-lab121 map. The budget is the scene's (180 s of planning + belief update +
-simulated motion). Prints one JSON object per trial and one per row
-(``"type": "summary"``), and writes the table into docs/benchmarks.md.
+lab121 map. A scene whose targets are placed at random is run twice: the main
+table with every target placed uniformly in free space (``place: free``, as the
+thesis placed them) and a second table with the scene's own placement (on
+surfaces); a scene with recorded placements (lab121) once. The budget is the
+scene's (180 s of planning + belief update + simulated motion). Prints one JSON
+object per trial and one per row (``"type": "summary"``, with ``placement``),
+and writes the tables into docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -59,6 +63,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--doc", type=Path, default=REPO / "docs" / "benchmarks.md", help="markdown file to update")
     p.add_argument("--no-doc", action="store_true", help="do not write the table into --doc")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--placements", default="free,surface",
+                   help="for scenes with random placement: comma-separated subset of free (uniform, the main "
+                        "table) and surface (the scene's own placement)")
     p.add_argument("--from-json", type=Path, default=None,
                    help="rebuild the tables from the JSON lines of an earlier run instead of running trials")
 
@@ -68,7 +75,8 @@ def _fmt(mean_std: tuple[float, float], digits: int = 2) -> str:
     return f"{m:.{digits}f} ± {s:.{digits}f}"
 
 
-def markdown_table(scene_name: str, rows: list[tuple[str, str, list[dict]]], note: str = "") -> str:
+def markdown_table(scene_name: str, rows: list[tuple[str, str, list[dict]]], note: str = "",
+                   limit_s: float = 32.0) -> str:
     """Markdown table of one scene: mean ± std per metric, success rate with its 95% Wilson interval."""
     from genmos.sim.trial import summarize
 
@@ -91,22 +99,23 @@ def markdown_table(scene_name: str, rows: list[tuple[str, str, list[dict]]], not
             f"| {label}{planner} | {s['n']} | {_fmt(s['path_length_m'])} | {_fmt(s['planning_time_s'])} "
             f"| {_fmt(s['total_time_s'])} | {100 * s['success_rate']:.0f}% [{100 * lo:.0f}, {100 * hi:.0f}] | {ref} |"
         )
-    lines += ["", target_check(rows)]
+    lines += ["", target_check(rows, limit_s)]
     return "\n".join(lines)
 
 
-def target_check(rows: list[tuple[str, str, list[dict]]]) -> str:
-    """One line on issue 5's targets: occupancy-32 POUCT success >= 95% and mean total <= 64 s;
-    POUCT ahead of Greedy and Random on success rate and mean total time."""
+def target_check(rows: list[tuple[str, str, list[dict]]], limit_s: float = 32.0) -> str:
+    """One line on the targets: occupancy-32 POUCT success >= 95% and mean total <= ``limit_s`` (issue 9:
+    32 s, half the thesis' 64.1 s, on the uniform-placement table); POUCT ahead of Greedy and Random on
+    success rate and mean total time."""
     from genmos.sim.trial import summarize
 
     s = {key: summarize(recs) for key, _, recs in rows if recs}
     if "occupancy-32" not in s:
         return "Targets: the occupancy-32 POUCT row was not run."
     o = s["occupancy-32"]
-    ok = o["success_rate"] >= 0.95 and o["total_time_s"][0] <= 64.0
+    ok = o["success_rate"] >= 0.95 and o["total_time_s"][0] <= limit_s
     parts = [(f"Targets: occupancy-32 POUCT success {100 * o['success_rate']:.0f}% (>= 95%) and mean total "
-              f"{o['total_time_s'][0]:.1f} s (<= 64 s): {'met' if ok else 'NOT met'}")]
+              f"{o['total_time_s'][0]:.1f} s (<= {limit_s:g} s): {'met' if ok else 'NOT met'}")]
     for base in ("greedy", "random"):
         if base in s:
             b = s[base]
@@ -129,28 +138,51 @@ def write_section(doc: Path, body: str) -> None:
     doc.write_text("\n".join(new).rstrip() + "\n")
 
 
-def scene_note(scene) -> str:
-    """How a scene's detector differs from the GenMOS default, for the table caption."""
+PLACEMENT_NOTE = {
+    "free": "targets placed uniformly in free space (place: free), as in the thesis",
+    "surface": "targets placed on a surface (the scene's placement)",
+    "scene": "the scene's recorded placements",
+}
+
+
+def scene_note(scene, placement: str = "scene") -> str:
+    """The placement and how a scene's detector differs from the GenMOS default, for the table caption."""
     d = scene.detector
     occ = "occlusion-aware" if d.occlusion else "occlusion ignored, as in the thesis' simulation"
-    return f"detector: true positive {d.true_positive:g}, {occ}"
+    return f"{PLACEMENT_NOTE[placement]}; detector: true positive {d.true_positive:g}, {occ}"
+
+
+def placements_of(scene, wanted: list[str]) -> list[str]:
+    """The placements a scene is run with: ``wanted`` (free first) when its targets are placed at random,
+    else ``scene`` (recorded or fixed positions)."""
+    if any(o.place is not None for o in scene.objects):
+        return [p for p in ("free", "surface") if p in wanted]
+    return ["scene"]
+
+
+def _limit(placement: str) -> float:
+    # issue 9's target (32 s) is for uniform placement; the surface / recorded tables keep issue 5's 64 s
+    return 32.0 if placement == "free" else 64.0
 
 
 def _from_json(args) -> int:
     from genmos.sim.scene import load_scene
 
-    by_scene: dict[str, dict[str, list[dict]]] = {}
+    by_scene: dict[tuple[str, str], dict[str, list[dict]]] = {}
     for line in args.from_json.read_text().splitlines():
         rec = json.loads(line)
         if rec.get("type") == "summary" or "row" not in rec:
             continue
-        by_scene.setdefault(rec["scene"], {}).setdefault(rec["row"], []).append(rec)
+        by_scene.setdefault((rec["scene"], rec.get("placement", "surface")), {}).setdefault(rec["row"], []).append(rec)
     paths = {p.stem if p.name != "scene.yaml" else p.parent.name: p
              for p in [REPO / "scenes" / "two-tables.yaml", REPO / "scenes" / "small-room.yaml", LAB121]}
     tables = []
-    for name, rows in by_scene.items():
-        note = scene_note(load_scene(paths[name])) if name in paths and paths[name].exists() else ""
-        tables.append(markdown_table(name, [(k, lab, rows.get(k, [])) for k, lab, *_ in ROWS], note))
+    order = {"free": 0, "surface": 1, "scene": 2}
+    for (name, placement), rows in sorted(by_scene.items(), key=lambda kv: (kv[0][0], order.get(kv[0][1], 3))):
+        note = (scene_note(load_scene(paths[name]), placement) if name in paths and paths[name].exists()
+                else PLACEMENT_NOTE.get(placement, ""))
+        tables.append(markdown_table(name, [(k, lab, rows.get(k, [])) for k, lab, *_ in ROWS], note,
+                                     _limit(placement)))
     n = max(len(v) for rows in by_scene.values() for v in rows.values())
     return _finish(args, tables, n, seeds=sorted({r["seed"] for rows in by_scene.values()
                                                   for v in rows.values() for r in v}))
@@ -173,6 +205,8 @@ def _finish(args, tables: list[str], trials: int, seeds: list[int]) -> int:
         cmd += f" --seed {args.seed}"
     if args.rows != ",".join(r[0] for r in ROWS):
         cmd += f" --rows {args.rows}"
+    if getattr(args, "placements", "free,surface") != "free,surface":
+        cmd += f" --placements {args.placements}"
     for flag, v in (("--planning-time", args.planning_time), ("--num-sims", args.num_sims)):
         if v is not None:
             cmd += f" {flag} {v}"
@@ -182,7 +216,10 @@ def _finish(args, tables: list[str], trials: int, seeds: list[int]) -> int:
         f"{platform.machine()}, the project's 2-core machine type). Mean ± std over trials; success rate "
         "with its 95% Wilson interval. Total time = planning + belief update (RPC round trips included) + "
         "simulated motion (1.0 m/s, 0.87 rad/s); budget 180 s. The thesis' figures (20 trials, i7-8700, "
-        "its own scene) are given for reference; the scenes are described in docs/simulator.md. "
+        "its own scene) are given for reference; the scenes are described in docs/simulator.md. The simulator is "
+        "the strict one: motion along collision-free paths, a Find correct only for a visible target declared "
+        "within one cell of its box. On two-tables the first table places the targets uniformly in free space as "
+        "the thesis did (issue 9's target: occupancy-32 POUCT >= 95% and <= 32 s), the second on surfaces. "
         f"Per-trial JSON lines: `{_shown(args.json_out)}` (re-render with `--from-json`)."
     )
     write_section(args.doc, header + "\n\n" + body)
@@ -202,6 +239,10 @@ def run(args) -> int:
         print(f"unknown rows {unknown}; choose from {[r[0] for r in ROWS]}", file=sys.stderr)
         return 2
     rows = [r for r in ROWS if r[0] in wanted]
+    wanted_pl = [x.strip() for x in args.placements.split(",") if x.strip()]
+    if not wanted_pl or set(wanted_pl) - {"free", "surface"}:
+        print(f"--placements must be a subset of free,surface; got {args.placements!r}", file=sys.stderr)
+        return 2
     scene_paths = args.scene
     if scene_paths is None:
         scene_paths = [REPO / "scenes" / "two-tables.yaml"]
@@ -229,16 +270,19 @@ def run(args) -> int:
         with connect(args.server) as (client, _address):
             for path in scene_paths:
                 scene = load_scene(path)
-                results = []
-                for key, label, prior, res, planner in rows:
-                    spec = TrialSpec(planner=planner, prior=prior, res=res,
-                                     planner_params=params if planner == "pouct" else {}, max_steps=args.max_steps)
-                    recs = run_trials(client, scene, spec, seeds, f"{scene.name} {key}", progress=not args.quiet,
-                                      emit=lambda r, key=key: emit({**r, "row": key}))
-                    s = summarize(recs)
-                    emit({"type": "summary", "scene": scene.name, "row": key, "label": label, **s})
-                    results.append((key, label, recs))
-                tables.append(markdown_table(scene.name, results, scene_note(scene)))
+                for placement in placements_of(scene, wanted_pl):
+                    results = []
+                    for key, label, prior, res, planner in rows:
+                        spec = TrialSpec(planner=planner, prior=prior, res=res,
+                                         planner_params=params if planner == "pouct" else {},
+                                         max_steps=args.max_steps, place="free" if placement == "free" else None)
+                        tag = {"row": key, "placement": placement}
+                        recs = run_trials(client, scene, spec, seeds, f"{scene.name} {placement} {key}",
+                                          progress=not args.quiet, emit=lambda r, tag=tag: emit({**r, **tag}))
+                        s = summarize(recs)
+                        emit({"type": "summary", "scene": scene.name, **tag, "label": label, **s})
+                        results.append((key, label, recs))
+                    tables.append(markdown_table(scene.name, results, scene_note(scene, placement), _limit(placement)))
     finally:
         out.close()
     return _finish(args, tables, args.trials, seeds)

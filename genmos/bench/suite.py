@@ -38,6 +38,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", type=Path, default=REPO / "out" / "suite.jsonl", dest="json_out",
                    help="JSON lines of every trial record")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: cores)")
+    p.add_argument("--server", default=None,
+                   help="address of a running server for every worker (default: one in-process server per worker)")
     p.add_argument("--planners", default=None,
                    help="comma-separated planner types (default: every type in the planner registry)")
     p.add_argument("--scene", action="append", default=None,
@@ -148,14 +150,14 @@ def analyze(records: list[dict], budgets: dict[str, float], planners: list[str])
 _WORKER: dict = {}
 
 
-def _worker_client():
-    """This process's client to its own in-process server (created on first use)."""
+def _worker_client(address: str | None):
+    """This process's client: to ``address``, or to its own in-process server (created on first use)."""
     if "client" not in _WORKER:
         import atexit
 
         from genmos.sim.trial import connect
 
-        ctx = connect(None)
+        ctx = connect(address)
         client, _ = ctx.__enter__()
         _WORKER["client"] = client
         atexit.register(ctx.__exit__, None, None, None)
@@ -173,7 +175,7 @@ def run_task(task: dict) -> dict:
     scene = load_scene(task["scene_path"])
     spec = TrialSpec(planner=task["planner"], prior=task["prior"], res=0.1, planner_params=task["params"],
                      max_steps=task["max_steps"])
-    out = run_trial(_worker_client(), scene, spec, seed=task["seed"], trial=task["trial"],
+    out = run_trial(_worker_client(task.get("server")), scene, spec, seed=task["seed"], trial=task["trial"],
                     robot_id=f"suite-{scene.name}-{task['planner']}-{task['seed']}-{os.getpid()}")
     return {**out.record, "scene_file": task["scene_file"], "settings": task["settings"]}
 
@@ -231,7 +233,8 @@ def run(args) -> int:
     settings = {"prior": args.prior, "max_steps": args.max_steps, **params}
     seeds = [args.seed + k for k in range(args.trials)]
     tasks = [{"scene_path": str(path), "scene_file": path.name, "planner": p, "seed": s, "trial": k,
-              "prior": args.prior, "params": params, "max_steps": args.max_steps, "settings": settings}
+              "prior": args.prior, "params": params, "max_steps": args.max_steps, "settings": settings,
+              "server": args.server}
              for path, _ in scenes for p in planners for k, s in enumerate(seeds)]
     done: dict[tuple, dict] = {}
     if args.resume and args.json_out.exists():

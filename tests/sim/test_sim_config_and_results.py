@@ -119,7 +119,8 @@ def test_bench_thesis_rerenders_from_json(tmp_path, capsys):
     assert main(["bench", "thesis", "--from-json", str(src), "--doc", str(doc)]) == 0
     text = doc.read_text()
     assert "`genmos bench thesis --trials 2`" in text and "seeds 0..1" in text and "old" not in text
-    assert "**two-tables** (detector: true positive 0.9, occlusion-aware)" in text
+    assert ("**two-tables** (targets placed on a surface (the scene's placement); detector: true positive 0.9, "
+            "occlusion-aware)") in text
     assert "| Occupancy (0.001 m^3), POUCT | 2 | 2.00 ± 0.00 | 1.00 ± 0.00 | 20.00 ± 0.00 | 100% [" in text
     assert "mean total 20.0 s (<= 64 s): met; POUCT ahead of Greedy (100%, 40.0 s): yes" in text
 

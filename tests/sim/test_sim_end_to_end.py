@@ -6,15 +6,14 @@ from pathlib import Path
 import pytest
 
 from genmos.sim.scene import load_scene
-from genmos.sim.trial import RESULT_KEYS, TrialSpec, connect, run_trial
+from genmos.sim.trial import RESULT_KEYS, TrialSpec, run_trial
 
 REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
-def client():
-    with connect(None) as (c, _address):
-        yield c
+def client(sim_server):
+    return sim_server[0]
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -48,13 +47,12 @@ def test_sim_cli_writes_json_lines(tmp_path, capsys):
     assert "small-room greedy occupancy" in capsys.readouterr().out
 
 
-def test_sim_cli_against_a_running_server(tmp_path):
+def test_sim_cli_against_a_running_server(tmp_path, sim_server):
     from genmos.cli import main
 
     out = tmp_path / "t.jsonl"
-    with connect(None) as (_c, address):
-        assert main(["sim", "--scene", str(REPO / "scenes" / "small-room.yaml"), "--planner", "random",
-                     "--server", address, "--json", str(out), "--quiet"]) == 0
+    assert main(["sim", "--scene", str(REPO / "scenes" / "small-room.yaml"), "--planner", "random",
+                 "--server", sim_server[1], "--json", str(out), "--quiet"]) == 0
     (rec,) = [json.loads(x) for x in out.read_text().splitlines()]
     assert rec["planner"] == "random" and rec["scene"] == "small-room"
 

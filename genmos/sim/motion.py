@@ -84,12 +84,14 @@ class MotionPlanner:
         self.lo = np.asarray(scene.reach_min, dtype=np.float64)[:d]
         self.hi = np.asarray(scene.reach_max, dtype=np.float64)[:d]
         bmin, bmax = scene.obstacle_arrays()
+        slack = 1e-6  # exactly the clearance away is allowed
         if self.mobile:
             band = (bmax[:, 2] > scene.base.floor + 1e-6) & (bmin[:, 2] < scene.base.height)
-            grow = scene.base.radius + c
+            grow = scene.base.radius + c - slack
             self.box_min, self.box_max = bmin[band, :2] - grow, bmax[band, :2] + grow
         else:
-            self.box_min, self.box_max = bmin - c, bmax + c
+            grow = c - slack if c > 0 else 0.0
+            self.box_min, self.box_max = bmin - grow, bmax + grow
         # the grid: cells of edge h on the world lattice (multiples of h, like the agent's voxels), covering
         # the reach box (footprint); only cells whose centers lie in it are usable
         self.origin = np.floor(self.lo / self.h + 1e-9) * self.h

@@ -126,7 +126,7 @@ class Scene:
     environment_cloud: np.ndarray | None = field(default=None, compare=False, repr=False)
     environment_cloud_path: Path | None = None
     base: BaseSpec = BaseSpec()
-    clearance: float = 0.05  # m, between the camera (or base) and every obstacle along a path
+    clearance: float = 0.02  # m, between the camera (or base) and every obstacle along a path
     path_res: float = 0.1  # m, cell edge of the motion planner's grid
     find_tolerance: float | None = None  # m the target's box grows for a correct Find; None = one octree cell
     agent_detector: AgentDetectorSpec = AgentDetectorSpec()
@@ -410,7 +410,7 @@ def load_scene(source: str | Path, text: str | None = None) -> Scene:
     )
     if base_spec.height <= base_spec.floor:
         raise ctx.error(bp + ("height",), f"must be above base.floor ({base_spec.floor}), got {base_spec.height}")
-    clearance = _number(ctx, robot.get("clearance", 0.05), ("robot", "clearance"), lo=0)
+    clearance = _number(ctx, robot.get("clearance", 0.02), ("robot", "clearance"), lo=0)
     path_res = _number(ctx, robot.get("path_res", 0.1), ("robot", "path_res"), lo=0.01)
 
     obstacles: list[Obstacle] = []

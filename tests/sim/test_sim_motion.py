@@ -43,7 +43,8 @@ def _brute_force(scene, start):
     (100 points per edge, 1.7 mm apart at most) against the obstacle boxes grown by the clearance."""
     h, c = scene.path_res, scene.clearance
     bmin, bmax = scene.obstacle_arrays()
-    bmin, bmax = bmin - c, bmax + c
+    g = c - 1e-6 if c > 0 else 0.0  # exactly the clearance away is free
+    bmin, bmax = bmin - g, bmax + g
     n = N
 
     def blocked(p):

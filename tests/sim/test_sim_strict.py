@@ -147,7 +147,7 @@ def test_v1_files_load_unchanged(path):
     s = load_scene(path)
     explicit = yaml.safe_load(path.read_text())
     explicit["robot"].update({"base": {"type": "free", "radius": 0.25, "height": 0.5, "floor": 0.0},
-                              "clearance": 0.05, "path_res": 0.1})
+                              "clearance": 0.02, "path_res": 0.1})
     e = load_scene(path.name, text=yaml.safe_dump(explicit))
     for f in ("region_center", "region_size", "start_position", "camera", "linear_speed", "angular_speed",
               "reach_min", "reach_max", "obstacles", "objects", "detector", "budget_s", "base", "clearance",

@@ -86,7 +86,8 @@ def run(args) -> int:
             if new and rec.step > 2:  # keep the belief just before the last find
                 previous["snap"].title = f"after step {rec.step - 1}, just before finding {', '.join(new)}"
                 previous["before_find"] = previous["snap"]
-            snap = snapshot_from_client(client, robot_id, f"after step {rec.step}", np.array(robot.trajectory))
+            snap = snapshot_from_client(client, robot_id, f"after step {rec.step}", np.array(robot.trajectory),
+                                        np.array(robot.driven))
             if rec.step == 1:
                 snap.title = "after step 1 (a Find)" if rec.confirmed else "after the first move"
                 snapshots.append(snap)
@@ -98,7 +99,7 @@ def run(args) -> int:
             truth = ", ".join(f"{k} at ({v[0]:.2f}, {v[1]:.2f}, {v[2]:.2f})" for k, v in out.positions.items())
             print(f"targets: {truth}")
             final = snapshot_from_client(client, robot_id, f"end (step {out.record['steps']})",
-                                         np.array(out.robot.trajectory))
+                                         np.array(out.robot.trajectory), np.array(out.robot.driven))
         finally:
             client.delete_agent(robot_id)
     rec = out.record

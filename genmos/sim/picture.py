@@ -27,14 +27,17 @@ class Snapshot:
     graph_nodes: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     graph_edges: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=int))
     trajectory: np.ndarray = field(default_factory=lambda: np.zeros((0, 7)))  # camera poses up to now
+    path: np.ndarray | None = None  # (K, 3) positions the camera drove through (None: straight between poses)
 
 
-def snapshot_from_client(client, robot_id: str, title: str, trajectory: np.ndarray) -> Snapshot:
+def snapshot_from_client(client, robot_id: str, title: str, trajectory: np.ndarray,
+                         path: np.ndarray | None = None) -> Snapshot:
     """Query GetObjectBeliefs (every nonzero ground voxel per object) and GetRobotBelief into a Snapshot."""
     beliefs = {oid: (np.asarray(b.centers, dtype=np.float64), float(b.edge_m), np.asarray(b.probs, dtype=np.float64))
                for oid, b in client.get_object_beliefs(robot_id).items()}
     rb = client.get_robot_belief(robot_id)
-    return Snapshot(title, beliefs, np.asarray(rb.graph_nodes), np.asarray(rb.graph_edges), np.asarray(trajectory))
+    return Snapshot(title, beliefs, np.asarray(rb.graph_nodes), np.asarray(rb.graph_edges), np.asarray(trajectory),
+                    None if path is None else np.asarray(path))
 
 
 def _view_axes(view: str) -> tuple[int, int, str, str]:
@@ -118,11 +121,12 @@ def _draw_graph(ax, snap: Snapshot, view: str) -> None:
                zorder=5, label="view graph")
 
 
-def _draw_path(ax, traj: np.ndarray, view: str, arrow_len: float) -> None:
+def _draw_path(ax, traj: np.ndarray, view: str, arrow_len: float, path: np.ndarray | None = None) -> None:
     a, b, _, _ = _view_axes(view)
     if len(traj) == 0:
         return
-    ax.plot(traj[:, a], traj[:, b], color="black", lw=1.4, zorder=6, label="camera path")
+    line = traj if path is None or len(path) == 0 else path
+    ax.plot(line[:, a], line[:, b], color="black", lw=1.4, zorder=6, label="camera path")
     fwd = np.array([geo.quat_to_matrix(p[3:]) @ [1.0, 0, 0] for p in traj])
     ax.quiver(traj[:, a], traj[:, b], fwd[:, a] * arrow_len, fwd[:, b] * arrow_len, angles="xy",
               scale_units="xy", scale=1, color="#ff9f1c", width=0.004, headwidth=4, zorder=7)
@@ -182,7 +186,7 @@ def draw_demo(path: str | Path, scene: Scene, positions: dict, snapshots: list[S
             _draw_scene(ax, scene, view)
             _draw_beliefs(ax, snap, ids, view)
             _draw_graph(ax, snap, view)
-            _draw_path(ax, snap.trajectory, view, arrow)
+            _draw_path(ax, snap.trajectory, view, arrow, snap.path)
             _draw_targets(ax, scene, positions, found_at if last else None, view)
             _, _, xl, yl = _view_axes(view)
             ax.set_xlabel(xl)

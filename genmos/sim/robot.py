@@ -201,6 +201,7 @@ class SimRobot:
         self.found: list[str] = []
         self.false_finds = 0
         self.trajectory: list[np.ndarray] = [self.camera_pose().as_array()]
+        self.driven: list[np.ndarray] = [self.position.copy()]  # every waypoint of every path driven
         self.records: list[StepRecord] = []
         self.stopped = False
         self.clipped_moves = 0
@@ -247,6 +248,7 @@ class SimRobot:
         self.position = clipped_goal
         self.orientation = tuple(float(x) for x in quat)
         self.trajectory.append(self.camera_pose().as_array())
+        self.driven.extend(path.points[1:])
         self.records.append(StepRecord("move", self.camera_pose(), clipped=clipped, path=path.points))
         self.clipped_moves += int(clipped)
         return True

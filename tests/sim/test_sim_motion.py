@@ -127,7 +127,7 @@ def test_robot_motion_time_is_measured_on_the_path_and_unreachable_goals_fail():
     assert r.move_to(MoveViewpoint("m", Pose((0.95, 0.15, 0.15), q), 0, 0.0))
     assert r.path_length_m > 1.3 and np.isclose(r.motion_time_s, r.path_length_m / r.scene.linear_speed)
     assert r.records[-1].path is not None and len(r.records[-1].path) > 2
-    assert len(r.driven) == len(r.records[-1].path) + 1 and np.allclose(r.driven[-1], r.position)
+    assert len(r.driven) == len(r.records[-1].path) and np.allclose(r.driven[-1], r.position)
     before = (r.position.copy(), r.motion_time_s, r.path_length_m)
     # inside the closed pen: free space, but no path reaches it
     assert not r.move_to(MoveViewpoint("m", Pose((0.25, 0.65, 0.2), q), 0, 0.0))

@@ -4,7 +4,9 @@ Region = the scene's region box; ``octree_size`` = the smallest power of two
 with ``octree_size * res`` covering the region's largest side; camera and
 detector from the scene; the view graph's reachable box from ``robot.reach``;
 the prior per object from ``prior``: ``uniform``, ``occupancy`` (the thesis'
-occupancy-based prior), or ``groundtruth`` (the trial's true positions).
+occupancy-based prior), or ``groundtruth`` (the trial's true positions); the
+scene's ``robot.speed`` as the agent's ``motion`` speeds when the agent config
+has that section.
 
 The detector rates the agent is given are :func:`agent_rates`: a ``genmos sim
 --agent-true-positive / --agent-false-positive`` flag, else the scene's
@@ -96,6 +98,8 @@ def agent_config_dict(scene: Scene, positions: dict[str, np.ndarray] | None, pri
         },
         "seed": int(seed),
     }
+    if "motion" in AgentConfig.model_fields:  # the planner prices Moves at the robot's speeds
+        cfg["motion"] = {"linear_speed": float(scene.linear_speed), "angular_speed": float(scene.angular_speed)}
     if planner:
         cfg["planner"] = dict(planner)
     return cfg

@@ -192,6 +192,8 @@ def _scene_files(args) -> tuple[list[tuple[Path, object]], list[dict]]:
         try:
             scene = load_scene(path)
         except SceneDataMissing as e:
+            if args.scene and path.stem not in args.scene:
+                continue
             skipped.append({"scene_file": path.name, "reason": str(e)})
             print(f"skipping {path.name}: {e}", file=sys.stderr)
             continue

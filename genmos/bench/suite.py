@@ -177,7 +177,8 @@ def run_task(task: dict) -> dict:
                      max_steps=task["max_steps"])
     out = run_trial(_worker_client(task.get("server")), scene, spec, seed=task["seed"], trial=task["trial"],
                     robot_id=f"suite-{scene.name}-{task['planner']}-{task['seed']}-{os.getpid()}")
-    return {**out.record, "scene_file": task["scene_file"], "settings": task["settings"]}
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    return {**out.record, "scene_file": task["scene_file"], "settings": task["settings"], "load_avg_1m": load}
 
 
 def _scene_files(args) -> tuple[list[tuple[Path, object]], list[dict]]:
@@ -281,7 +282,7 @@ def run(args) -> int:
     result = analyze(records, budgets, planners)
     summary = {"type": "suite", "trials": args.trials, "seeds": [seeds[0], seeds[-1]], "planners": planners,
                "scenes": [sc.name for _, sc in scenes], "skipped": skipped, "settings": settings,
-               "jobs": args.jobs, **result}
+               "jobs": args.jobs, "load_avg_1m": _load_range(records), **result}
     print(json.dumps(_clean(summary)))
     cmd = _command(args)
     if not args.no_plot:
@@ -336,7 +337,8 @@ def markdown(summary: dict, scenes, cmd: str, plot_path: Path | None, doc: Path)
         (f"Measured {dt.date.today().isoformat()} with `{cmd}` ({summary['trials']} trials per scene and planner, "
         f"seeds {summary['seeds'][0]}..{summary['seeds'][1]}, paired across planners; prior "
         f"{summary['settings']['prior']}; Python {platform.python_version()}, {platform.machine()}, "
-        f"{os.cpu_count()} cores shared with other sessions). Success: every target correctly found within the "
+        f"{os.cpu_count()} cores shared with other sessions{_load(summary)}). Planning and update are wall-clock "
+        "times, so they grow with the machine's load. Success: every target correctly found within the "
         "budget, with its 95% Wilson interval. Times are mean ± std over trials; total = planning + belief "
         "update (RPC round trips) + simulated motion along the collision-free path. \"capped\" counts a failed "
         "trial at the scene's budget. Scenes: docs/simulator.md."),
@@ -375,6 +377,17 @@ def markdown(summary: dict, scenes, cmd: str, plot_path: Path | None, doc: Path)
             rel = str(plot_path)
         lines += ["", f"![suite: mean capped total time per scene and planner]({rel})"]
     return "\n".join(lines)
+
+
+def _load_range(records: list[dict]) -> list[float] | None:
+    """[min, max] of the 1-minute load average at the end of the trials (None when unknown)."""
+    loads = [r["load_avg_1m"] for r in records if r.get("load_avg_1m") is not None]
+    return [min(loads), max(loads)] if loads else None
+
+
+def _load(summary: dict) -> str:
+    r = summary.get("load_avg_1m")
+    return f", 1-minute load average {r[0]:.0f}-{r[1]:.0f} at the trials' ends" if r else ""
 
 
 def _ci(d: dict) -> str:

@@ -23,7 +23,14 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
-LAB121 = REPO.parent / "shared" / "data" / "lab121" / "scene.yaml"
+def _lab121() -> Path:
+    """The shared lab121 scene: ``$GENMOS_DATA/lab121/scene.yaml`` (default ../shared/data beside the repo)."""
+    from genmos.sim.scene import shared_data_dir
+
+    return shared_data_dir() / "lab121" / "scene.yaml"
+
+
+LAB121 = _lab121()
 SECTION = "## Thesis table"
 
 # (key, label, prior, res, planner); thesis figures: length m, planning s, total s, success
@@ -178,7 +185,8 @@ def _from_json(args) -> int:
              for p in [REPO / "scenes" / "two-tables.yaml", REPO / "scenes" / "small-room.yaml", LAB121]}
     tables = []
     order = {"free": 0, "surface": 1, "scene": 2}
-    for (name, placement), rows in sorted(by_scene.items(), key=lambda kv: (kv[0][0], order.get(kv[0][1], 3))):
+    first = {name: i for i, (name, _) in reversed(list(enumerate(by_scene)))}  # scenes in run order
+    for (name, placement), rows in sorted(by_scene.items(), key=lambda kv: (first[kv[0][0]], order.get(kv[0][1], 3))):
         note = (scene_note(load_scene(paths[name]), placement) if name in paths and paths[name].exists()
                 else PLACEMENT_NOTE.get(placement, ""))
         tables.append(markdown_table(name, [(k, lab, rows.get(k, [])) for k, lab, *_ in ROWS], note,
@@ -215,7 +223,8 @@ def _finish(args, tables: list[str], trials: int, seeds: list[int]) -> int:
         f"{seeds[0]}..{seeds[-1]}, the same for every row; Python {platform.python_version()}, "
         f"{platform.machine()}, the project's 2-core machine type). Mean ± std over trials; success rate "
         "with its 95% Wilson interval. Total time = planning + belief update (RPC round trips included) + "
-        "simulated motion (1.0 m/s, 0.87 rad/s); budget 180 s. The thesis' figures (20 trials, i7-8700, "
+        "simulated motion (1.0 m/s, 0.87 rad/s); budget 180 s. Planning and update are wall-clock times, so "
+        "they grow with the machine's load (other sessions share its 2 cores). The thesis' figures (20 trials, i7-8700, "
         "its own scene) are given for reference; the scenes are described in docs/simulator.md. The simulator is "
         "the strict one: motion along collision-free paths, a Find correct only for a visible target declared "
         "within one cell of its box. On two-tables the first table places the targets uniformly in free space as "

@@ -435,12 +435,13 @@ def plot(result: dict, scene_names: list[str], planners: list[str], path: Path) 
         m = [cells.get(s, {}).get(p, {}).get("capped_total_time_s", (np.nan, 0))[0] for s in scene_names]
         e = [cells.get(s, {}).get(p, {}).get("capped_total_time_s", (0, 0))[1] for s in scene_names]
         bars = ax.bar(x + (i - (len(planners) - 1) / 2) * w, m, w, yerr=e, capsize=2, label=p)
-        for b, s in zip(bars, scene_names):
+        for b, s, err in zip(bars, scene_names, e):
             c = cells.get(s, {}).get(p)
             if c:
-                ax.text(b.get_x() + b.get_width() / 2, b.get_height() + 1, f"{c['successes']}/{c['n']}",
+                ax.text(b.get_x() + b.get_width() / 2, b.get_height() + err + 1, f"{c['successes']}/{c['n']}",
                         ha="center", va="bottom", fontsize=6)
     ax.set_xticks(x, scene_names, rotation=30, ha="right", fontsize=8)
+    ax.set_ylim(bottom=0)
     ax.set_ylabel("capped total time, s (failed = budget)")
     ax.set_title("genmos bench suite: mean ± std, successes above bars")
     ax.legend(fontsize=8)

@@ -156,9 +156,10 @@ def test_target_range_limited_by_far(dist, seen):
 
 
 def test_lab121_world():
-    from pathlib import Path
 
-    lab = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "lab121" / "scene.yaml"
+    from genmos.sim.scene import shared_data_dir
+
+    lab = shared_data_dir() / "lab121" / "scene.yaml"
     if not lab.exists():
         pytest.skip(f"lab121 data not present at {lab.parent}")
     s = load_scene(lab)

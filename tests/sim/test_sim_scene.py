@@ -5,10 +5,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from genmos.sim.scene import SceneError, load_scene, place_objects
+from genmos.sim.scene import SceneError, load_scene, place_objects, shared_data_dir
 
 REPO = Path(__file__).resolve().parents[2]
-LAB121 = REPO.parent / "shared" / "data" / "lab121"
+LAB121 = shared_data_dir() / "lab121"  # $GENMOS_DATA, default ../shared/data beside the repository
 
 GOOD = """\
 version: 1

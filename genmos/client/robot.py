@@ -2,7 +2,14 @@
 
 The simulator (``genmos.sim``) and every robot client (``clients/*``)
 implement it; :class:`genmos.client.loop.SearchLoop` drives it. All poses
-are world-frame; the camera looks along its +x axis with z up.
+are world-frame; the camera looks along its +x axis with z up
+(:mod:`genmos.client.geometry` converts from optical frames and other
+quaternion orders).
+
+Optional, outside the protocol: a robot may also define
+``camera_images(self) -> dict[str, numpy.ndarray]`` (image name -> HxWx3
+uint8 RGB, or HxW float32 depth in metres) for the loop to record; the loop
+calls it through ``getattr`` and a robot without it is fine.
 """
 
 from __future__ import annotations

@@ -1,0 +1,1 @@
+"""GenMOS client for the movo."""

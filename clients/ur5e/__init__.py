@@ -1,0 +1,1 @@
+"""GenMOS client for the ur5e."""

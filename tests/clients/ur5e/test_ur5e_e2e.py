@@ -95,7 +95,7 @@ def test_machine_going_away_mid_search_exits_2_and_keeps_the_agent(tmp_path, fak
     assert "robot.stop() failed: stop could not reach the machine" in proc.stderr   # stop was attempted
     with GenMOSClient(genmos_server) as c:
         belief = c.get_robot_belief("ur5e-drop")                  # the agent is intact, nothing in flight
-        assert belief.action_in_flight == "" and belief.state == "ready"
+        assert belief.action_in_flight == "" and belief.state == "planner_set"   # ready to plan again
         c.delete_agent("ur5e-drop")
 
 

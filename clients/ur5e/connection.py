@@ -19,12 +19,11 @@ import uuid
 from collections.abc import Coroutine, Iterator, Mapping
 from typing import Any
 
+from genmos_clients.ur5e.config import ConnectionConfig
 from grpclib import GRPCError, Status
 from grpclib.exceptions import StreamTerminatedError
 from viam.robot.client import RobotClient
 from viam.rpc.dial import DialOptions
-
-from genmos_clients.ur5e.config import ConnectionConfig
 
 log = logging.getLogger("genmos_clients.ur5e")
 

@@ -13,10 +13,10 @@ import contextlib
 import sys
 
 import yaml
-
-from genmos.client.runner import base_parser, run_client
 from genmos_clients.ur5e.config import UR5eConfigError, parse_config
 from genmos_clients.ur5e.connection import connect
+
+from genmos.client.runner import base_parser, run_client
 
 PROG = "genmos-ur5e"
 

@@ -15,10 +15,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from genmos_clients.ur5e.conversions import compose, inverse
 
 from genmos.client.geometry import camera_to_optical, optical_to_camera, quat_to_matrix
 from genmos.client.types import Pose
-from genmos_clients.ur5e.conversions import compose, inverse
 
 
 def camera_from_ee(world_tform_ee: Pose, ee_tform_optical: Pose) -> Pose:

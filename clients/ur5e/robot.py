@@ -21,6 +21,19 @@ import logging
 import math
 
 import numpy as np
+from genmos_clients.ur5e.config import UR5eConfig
+from genmos_clients.ur5e.connection import MachineUnreachable, SdkLoop, is_lost
+from genmos_clients.ur5e.conversions import (
+    compose,
+    inverse,
+    pose_from_viam,
+    pose_to_viam,
+    transform_points,
+)
+from genmos_clients.ur5e.detector import LabelMapper
+from genmos_clients.ur5e.images import decode_image
+from genmos_clients.ur5e.motion import camera_from_ee, ee_goal, level_angle, snap_to_viewpoint
+from genmos_clients.ur5e.pcd import parse_pcd
 from grpclib import GRPCError
 from viam.components.arm import Arm
 from viam.components.camera import Camera
@@ -30,13 +43,6 @@ from viam.services.motion import MotionClient
 from viam.services.vision import VisionClient
 
 from genmos.client.types import Find, MoveViewpoint, Observation, Pose
-from genmos_clients.ur5e.config import UR5eConfig
-from genmos_clients.ur5e.connection import MachineUnreachable, SdkLoop, is_lost
-from genmos_clients.ur5e.conversions import compose, inverse, pose_from_viam, pose_to_viam, transform_points
-from genmos_clients.ur5e.detector import LabelMapper
-from genmos_clients.ur5e.images import decode_image
-from genmos_clients.ur5e.motion import camera_from_ee, ee_goal, level_angle, snap_to_viewpoint
-from genmos_clients.ur5e.pcd import parse_pcd
 
 log = logging.getLogger("genmos_clients.ur5e")
 

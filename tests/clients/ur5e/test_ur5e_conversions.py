@@ -5,13 +5,19 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from genmos_clients.ur5e.conversions import (
+    compose,
+    inverse,
+    pose_from_viam,
+    pose_to_viam,
+    transform_points,
+)
+from genmos_clients.ur5e.motion import camera_from_ee, ee_goal, level_angle, snap_to_viewpoint
 from scipy.spatial.transform import Rotation
 from viam.proto.common import Pose as ViamPose
 
 from genmos.client.geometry import look_at
 from genmos.client.types import Pose
-from genmos_clients.ur5e.conversions import compose, inverse, pose_from_viam, pose_to_viam, transform_points
-from genmos_clients.ur5e.motion import camera_from_ee, ee_goal, level_angle, snap_to_viewpoint
 
 
 def ov_reference(o, theta_deg) -> np.ndarray:

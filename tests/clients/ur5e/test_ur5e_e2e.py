@@ -16,6 +16,7 @@ import yaml
 from conftest import API_KEY, API_KEY_ID, section
 
 from genmos.client.client import GenMOSClient
+from genmos.client.errors import NotFoundError
 
 ROOT = Path(__file__).resolve().parents[3]
 SCRIPT = shutil.which("genmos-ur5e", path=str(Path(os.sys.executable).parent))
@@ -40,7 +41,7 @@ def run(config: Path, viam: str, server: str, *extra, env_over=None):
     env = {k: v for k, v in os.environ.items() if not k.startswith("VIAM_")}
     env.update(env_over or {})
     return subprocess.run([SCRIPT, "--config", str(config), "--viam", viam, "--server", server, *extra],
-                          capture_output=True, text=True, env=env, timeout=240)
+                          capture_output=True, text=True, env=env, timeout=240, check=False)
 
 
 TLS = {"connection": {"credentials": "api_key", "insecure": False, "disable_webrtc": True}}
@@ -78,9 +79,8 @@ def test_wrong_or_missing_credentials_exit_2_with_a_clear_message(tmp_path, fake
     bad_id = run(cfg, fake.address, genmos_server, env_over={**KEYS, "VIAM_API_KEY_ID": "abc"})
     assert bad_id.returncode == 2 and "must be the API key id, a UUID" in bad_id.stderr
     assert fake.count("move_to_position") == 0 and fake.count("get_point_cloud") == 0
-    with GenMOSClient(genmos_server) as c:                       # no agent was created
-        with pytest.raises(Exception, match="NOT_FOUND|unknown"):
-            c.get_robot_belief("ur5e-creds")
+    with GenMOSClient(genmos_server) as c, pytest.raises(NotFoundError):   # no agent was created
+        c.get_robot_belief("ur5e-creds")
 
 
 def test_machine_going_away_mid_search_exits_2_and_keeps_the_agent(tmp_path, fake_viam, genmos_server):

@@ -6,7 +6,6 @@ import struct
 
 import numpy as np
 import pytest
-
 from genmos_clients.ur5e.images import decode_image
 from genmos_clients.ur5e.pcd import PCDError, parse_pcd
 

@@ -9,13 +9,18 @@ import logging
 import numpy as np
 import pytest
 from conftest import MOUNT_POS, START_CAM, START_LOOK, mount_matrix, optical_matrix, section
+from genmos_clients.ur5e.config import UR5eConfigError, parse_config
+from genmos_clients.ur5e.connection import (
+    MachineUnreachable,
+    ViamConnectionError,
+    connect,
+    read_credentials,
+)
+from genmos_clients.ur5e.robot import UR5eRobot
 from scipy.spatial.transform import Rotation
 
 from genmos.client.geometry import look_at
 from genmos.client.types import Find, MoveViewpoint, Pose
-from genmos_clients.ur5e.config import UR5eConfigError, parse_config
-from genmos_clients.ur5e.connection import MachineUnreachable, ViamConnectionError, connect, read_credentials
-from genmos_clients.ur5e.robot import UR5eRobot
 
 CUP = (0.95, 0.25, 0.36)   # the fake's target
 BOXES = [((-0.3, -0.8, -0.01), (1.3, 0.8, 0.0)), ((0.7, -0.4, 0.0), (1.2, 0.4, 0.3)),
@@ -133,9 +138,9 @@ def test_a_dropped_connection_raises_and_stop_reports_it(fake_viam):
 
 def test_unreachable_address_is_a_clear_connection_error():
     cfg = parse_config(section())
-    with pytest.raises(ViamConnectionError, match="could not connect to the Viam machine at 127.0.0.1:9"):
-        with connect("127.0.0.1:9", cfg.connection):
-            pass
+    with (pytest.raises(ViamConnectionError, match="could not connect to the Viam machine at 127.0.0.1:9"),
+          connect("127.0.0.1:9", cfg.connection)):
+        pass
 
 
 def test_credentials_come_from_the_environment_only():
@@ -167,7 +172,6 @@ def test_bad_sections_name_the_key(sect, match):
 
 def test_mount_default_matches_the_config_file():
     import yaml
-
     from conftest import HERE
 
     own = yaml.safe_load((HERE.parents[2] / "configs" / "ur5e.yaml").read_text())["ur5e"]

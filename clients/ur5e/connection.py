@@ -70,6 +70,9 @@ class SdkLoop:
         except concurrent.futures.TimeoutError:
             fut.cancel()
             raise MachineUnreachable(f"{what}: no answer from the machine within {timeout:g} s") from None
+        except BaseException:  # Ctrl-C / SIGTERM while waiting: cancel the call (the RPC) too
+            fut.cancel()
+            raise
 
     def close(self, timeout: float = 5.0) -> None:
         """Cancel the loop's remaining tasks, stop it, join the thread and close the loop."""

@@ -13,8 +13,9 @@ import contextlib
 import sys
 
 import yaml
-from genmos_clients.ur5e.config import UR5eConfigError, parse_config
-from genmos_clients.ur5e.connection import connect
+from genmos_clients.ur5e.config import parse_config
+from genmos_clients.ur5e.connection import ViamConnectionError, connect
+from viam.errors import ResourceNotFoundError
 
 from genmos.client.runner import base_parser, run_client
 
@@ -44,7 +45,13 @@ def make_robot(args, section):
     @contextlib.contextmanager
     def _robot():
         with connect(args.viam, cfg.connection) as (sdk, machine):
-            yield UR5eRobot(sdk, machine, cfg, targets, crop)
+            try:
+                robot = UR5eRobot(sdk, machine, cfg, targets, crop)
+            except ResourceNotFoundError as e:
+                names = sorted(f"{r.subtype}/{r.name}" for r in machine.resource_names)
+                raise ViamConnectionError(f"{e.message}: check the resource names in the ur5e: section "
+                                          f"(the machine has {', '.join(names)})") from None
+            yield robot
 
     return _robot()
 
@@ -54,11 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--viam", required=True, metavar="ADDR",
                         help="the Viam machine's address (e.g. my-ur5e-main.abc123.viam.cloud, or host:port "
                              "with ur5e.connection.disable_webrtc); API key from VIAM_API_KEY / VIAM_API_KEY_ID")
-    try:
-        return run_client(parser, "ur5e", make_robot, argv)
-    except UR5eConfigError as e:
-        print(f"{PROG}: {e}", file=sys.stderr)
-        return 2
+    return run_client(parser, "ur5e", make_robot, argv)
 
 
 if __name__ == "__main__":

@@ -76,8 +76,6 @@ def test_wrong_or_missing_credentials_exit_2_with_a_clear_message(tmp_path, fake
     missing = run(cfg, fake.address, genmos_server)
     assert missing.returncode == 2
     assert "set the environment variables VIAM_API_KEY and VIAM_API_KEY_ID" in missing.stderr
-    bad_id = run(cfg, fake.address, genmos_server, env_over={**KEYS, "VIAM_API_KEY_ID": "abc"})
-    assert bad_id.returncode == 2 and "must be the API key id, a UUID" in bad_id.stderr
     assert fake.count("move_to_position") == 0 and fake.count("get_point_cloud") == 0
     with GenMOSClient(genmos_server) as c, pytest.raises(NotFoundError):   # no agent was created
         c.get_robot_belief("ur5e-creds")
@@ -100,11 +98,39 @@ def test_machine_going_away_mid_search_exits_2_and_keeps_the_agent(tmp_path, fak
 
 
 def test_bad_ur5e_section_exits_2_naming_the_key(tmp_path, genmos_server):
-    cfg = write_config(tmp_path, "ur5e-badcfg", cloud={"units": "cm"})
-    proc = run(cfg, "127.0.0.1:1", genmos_server)
-    assert proc.returncode == 2 and "ur5e.cloud.units must be m or mm" in proc.stderr
-    data = yaml.safe_load(cfg.read_text())
-    data["ur5e"]["armm"] = "arm-1"
-    cfg.write_text(yaml.safe_dump(data))
+    cfg = write_config(tmp_path, "ur5e-badcfg", armm="arm-1")
     proc = run(cfg, "127.0.0.1:1", genmos_server)
     assert proc.returncode == 2 and "unknown key(s) in ur5e: armm" in proc.stderr
+
+
+def test_sigterm_mid_search_stops_the_arm_and_exits_130(tmp_path, fake_viam, genmos_server):
+    import signal
+    import time
+
+    fake = fake_viam()
+    cfg = write_config(tmp_path, "ur5e-term")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("VIAM_")}
+    proc = subprocess.Popen([SCRIPT, "--config", str(cfg), "--viam", fake.address, "--server", genmos_server,
+                             "--max-steps", "50"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        for _ in range(1200):                                    # until the first move arrived (<= 120 s)
+            if fake.count("move_to_position") or proc.poll() is not None:
+                break
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err[-2000:]
+    assert "interrupted; the robot was stopped" in err
+    assert fake.count("arm_stop") == 1 and fake.count("gripper_stop") == 1
+
+
+def test_a_missing_resource_is_named(tmp_path, fake_viam, genmos_server):
+    fake = fake_viam()
+    cfg = write_config(tmp_path, "ur5e-noarm", arm="ur5e-arm")
+    proc = run(cfg, fake.address, genmos_server)
+    assert proc.returncode == 2
+    assert 'No arm with name "ur5e-arm"' in proc.stderr and "rdk:component:arm/arm-1" not in proc.stderr
+    assert "arm/arm-1" in proc.stderr

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from conftest import API_KEY, API_KEY_ID, section
+from ur5e_helpers import API_KEY, API_KEY_ID, section
 
 from genmos.client.client import GenMOSClient
 from genmos.client.errors import NotFoundError

@@ -8,7 +8,6 @@ import logging
 
 import numpy as np
 import pytest
-from conftest import MOUNT_POS, START_CAM, START_LOOK, mount_matrix, optical_matrix, section
 from genmos_clients.ur5e.config import UR5eConfigError, parse_config
 from genmos_clients.ur5e.connection import (
     MachineUnreachable,
@@ -18,6 +17,7 @@ from genmos_clients.ur5e.connection import (
 )
 from genmos_clients.ur5e.robot import UR5eRobot
 from scipy.spatial.transform import Rotation
+from ur5e_helpers import MOUNT_POS, START_CAM, START_LOOK, mount_matrix, optical_matrix, section
 
 from genmos.client.geometry import look_at
 from genmos.client.types import Find, MoveViewpoint, Pose
@@ -54,6 +54,11 @@ def test_poses_cloud_moves_detections_images_find_and_stop(fake_viam, caplog):
         for lo, hi in BOXES:
             on_a_surface |= np.all((cloud >= np.subtract(lo, 1e-4)) & (cloud <= np.add(hi, 1e-4)), axis=1)
         assert on_a_surface.all()                                     # camera frame -> world is right
+        lo, hi = (-0.3, -0.8, -0.005), (0.6, 0.0, 0.2)
+        cropped = UR5eRobot(sdk, r.machine, r.cfg, ["cup"], crop=(lo, hi)).region_cloud()
+        inside = np.all((cloud >= lo) & (cloud <= hi), axis=1)
+        assert 0 < len(cropped) < len(cloud) and len(cropped) == inside.sum()
+        assert np.all((cropped >= lo) & (cropped <= hi))
 
         goal = look_at((0.4, 0.1, 0.6), CUP)
         assert r.move_to(MoveViewpoint("m1", goal, 3, 1.0))
@@ -172,7 +177,7 @@ def test_bad_sections_name_the_key(sect, match):
 
 def test_mount_default_matches_the_config_file():
     import yaml
-    from conftest import HERE
+    from ur5e_helpers import HERE
 
     own = yaml.safe_load((HERE.parents[2] / "configs" / "ur5e.yaml").read_text())["ur5e"]
     cfg = parse_config(own)

@@ -153,7 +153,8 @@ def connect(address: str, cfg: ConnectionConfig,
         except (MachineUnreachable, ConnectionError, OSError) as e:
             raise ViamConnectionError(
                 f"could not connect to the Viam machine at {address}: {e} (is the address right, the "
-                "machine online, and ur5e.connection.insecure / disable_webrtc set for it?)") from None
+                "machine online, ur5e.connection.insecure / disable_webrtc set for it, and an API key "
+                "given if it needs one?)") from None
         except Exception as e:  # noqa: BLE001 - the SDK raises plain errors (ValueError, ViamError)
             raise ViamConnectionError(f"could not connect to the Viam machine at {address}: "
                                       f"{type(e).__name__}: {e}") from None

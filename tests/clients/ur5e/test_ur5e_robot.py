@@ -141,6 +141,28 @@ def test_a_dropped_connection_raises_and_stop_reports_it(fake_viam):
     assert fake.count("dropped") == 1 and sdk.loop.is_closed()
 
 
+def test_a_machine_that_never_answers_times_out(fake_viam):
+    fake = fake_viam(hang_moves=True)
+    ctx, sdk, r = robot_on(fake, connection={"move_timeout_s": 0.5})
+    try:
+        with pytest.raises(MachineUnreachable, match="no answer from the machine within"):
+            r.move_to(MoveViewpoint("m1", look_at((0.4, 0.1, 0.6), CUP), 0, 1.0))
+        r.stop()                                                      # the machine itself is still there
+        assert fake.count("hanging") == 1 and fake.count("arm_stop") == 1
+    finally:
+        ctx.__exit__(None, None, None)
+    assert sdk.loop.is_closed()
+
+
+def test_the_secure_fake_refuses_calls_without_its_token(fake_viam):
+    fake = fake_viam(secure=True)
+    cfg = parse_config(section(connection={"insecure": False}))      # TLS, but no API key
+    with (pytest.raises(ViamConnectionError, match="an API key given if it needs one"),
+          connect(fake.address, cfg.connection)):
+        pass
+    assert fake.count("refused_unauthenticated") >= 1 and fake.count("authenticate") == 0
+
+
 def test_unreachable_address_is_a_clear_connection_error():
     cfg = parse_config(section())
     with (pytest.raises(ViamConnectionError, match="could not connect to the Viam machine at 127.0.0.1:9"),

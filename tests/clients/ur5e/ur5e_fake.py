@@ -108,6 +108,7 @@ class World:
         self.refuse_moves: set[int] = set()  # move indices (0-based) the arm refuses
         self.drop_on_move: int | None = None  # move index on which the machine goes away
         self.extra_labels: list[str] = []    # classes always reported (unknown to the client)
+        self.hang_moves = False              # move_to_position never answers
         self.moves = 0
 
     def record(self, command: str, detail=None) -> None:
@@ -151,6 +152,9 @@ class FakeArm(Arm):
         return matrix_to_viam(self.world.ee)
 
     async def move_to_position(self, pose, *, extra=None, timeout=None, **kwargs):
+        if self.world.hang_moves:
+            self.world.record("hanging")
+            await asyncio.sleep(3600)   # a machine that never answers
         self.world.move(viam_to_matrix(pose), "move_to_position")
 
     async def move_to_joint_positions(self, positions, *, extra=None, timeout=None, **kwargs):
@@ -417,6 +421,7 @@ def main(argv=None) -> None:
     world.refuse_moves = set(spec.get("refuse_moves", []))
     world.drop_on_move = spec.get("drop_on_move")
     world.extra_labels = list(spec.get("extra_labels", []))
+    world.hang_moves = bool(spec.get("hang_moves", False))
     names = {"arm": "arm-1", "camera": "camera-1", "gripper": "gripper-1", "vision": "vision-1",
              "motion": "builtin", **spec.get("names", {})}
     serve(world, names, os.environ.get("FAKE_VIAM_API_KEY"), os.environ.get("FAKE_VIAM_API_KEY_ID"), args.tls_dir)

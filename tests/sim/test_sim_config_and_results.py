@@ -170,3 +170,18 @@ def test_sim_cli_rejects_bad_numbers(flag, value, capsys):
     with pytest.raises(SystemExit) as e:
         main(["sim", "--scene", str(REPO / "scenes" / "small-room.yaml"), flag, value])
     assert e.value.code == 2 and flag in capsys.readouterr().err
+
+
+def test_thesis_bench_runs_uniform_placement_first_and_keeps_the_surface_table():
+    from genmos.bench.thesis import markdown_table, placements_of
+
+    two = load_scene(REPO / "scenes" / "two-tables.yaml")
+    assert placements_of(two, ["free", "surface"]) == ["free", "surface"]
+    assert placements_of(two, ["surface"]) == ["surface"]
+    small = load_scene(REPO / "scenes" / "small-room.yaml")  # fixed positions: run as recorded
+    assert placements_of(small, ["free", "surface"]) == ["scene"]
+    recs = [_rec(True, 1.0, 2.0, 40.0)] * 2
+    free = markdown_table("two-tables", [("occupancy-32", "Occupancy (0.001 m^3)", recs)], limit_s=32.0)
+    assert "mean total 40.0 s (<= 32 s): NOT met" in free
+    surface = markdown_table("two-tables", [("occupancy-32", "Occupancy (0.001 m^3)", recs)], limit_s=64.0)
+    assert "(<= 64 s): met" in surface

@@ -216,3 +216,18 @@ def test_every_repository_scene_says_what_makes_it_hard(monkeypatch):
         assert "Hard because" in s.comment, path.name
         pos = place_objects(s, 0)
         assert set(pos) == set(s.object_ids)
+
+
+def test_placement_override_replaces_fixed_positions():
+    from genmos.errors import InvalidConfigError
+    from genmos.sim.trial import with_placement
+
+    s = load_scene(REPO / "scenes" / "small-room.yaml")
+    assert with_placement(s, None) is s
+    f = with_placement(s, "free")
+    assert all(o.place == "free" and o.positions is None for o in f.objects)
+    fixed = place_objects(s, 0)
+    drawn = place_objects(f, 0)
+    assert not np.allclose(drawn["cup"], fixed["cup"])
+    with pytest.raises(InvalidConfigError):
+        with_placement(s, "shelf")

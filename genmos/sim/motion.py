@@ -25,6 +25,7 @@ unreachable.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -240,3 +241,11 @@ class MotionPlanner:
             pts = pts2
         length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
         return Path(pts, length)
+
+
+@functools.lru_cache(maxsize=16)
+def planner_for(scene: Scene) -> MotionPlanner:
+    """The scene's MotionPlanner, built once per process and scene (it does not depend on where the
+    targets are): the environment cloud as loaded, obstacle boxes, base, clearance, grid."""
+    return MotionPlanner(scene, scene.environment_cloud)
+

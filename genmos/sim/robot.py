@@ -15,7 +15,7 @@ import numpy as np
 
 from genmos.client.types import Box3D, Detection, Find, MoveViewpoint, Observation, Pose
 from genmos.sim import geometry as geo
-from genmos.sim.motion import MotionPlanner
+from genmos.sim.motion import MotionPlanner, planner_for
 from genmos.sim.scene import Scene
 
 # 3 x 3 x 3 sample points over 80% of a target's box, in units of its half extents
@@ -60,9 +60,9 @@ class SimWorld:
 
     @property
     def motion(self) -> MotionPlanner:
-        """The scene's motion planner (built on first use: its grid graph costs a few ms to seconds)."""
+        """The scene's motion planner (built on first use and shared by the process's trials of the scene)."""
         if self._motion is None:
-            self._motion = MotionPlanner(self.scene, self.env_points)
+            self._motion = planner_for(self.scene)
         return self._motion
 
     def location_matches(self, object_id: str, location) -> bool:

@@ -33,7 +33,7 @@ bench: setup
 	$(PY) -m genmos.cli bench octree --json
 	$(PY) -m genmos.cli bench planner --json
 	$(PY) -m genmos.cli bench server --json
-	$(PY) -m genmos.cli bench thesis --trials 20
+	$(PY) -m genmos.cli bench thesis --trials 20 --jobs 2
 	$(PY) -m genmos.cli bench suite --trials 20
 
 # Regenerate genmos/proto/ from protos/ (the generated code is committed).

@@ -165,7 +165,9 @@ def _worker_client(address: str | None):
 
 
 def run_task(task: dict) -> dict:
-    """One trial (a dict of plain values, so it pickles): returns its result record plus the task keys."""
+    """One trial (a dict of plain values, so it pickles): returns its result record plus ``scene_file``,
+    ``settings`` and ``load_avg_1m``. Keys: scene_path, scene_file, planner, seed, trial, prior, params,
+    max_steps, settings, server; optional res (0.1) and place (None: the scene's placement)."""
     import logging
 
     from genmos.sim.scene import load_scene
@@ -173,12 +175,28 @@ def run_task(task: dict) -> dict:
 
     logging.getLogger("genmos").setLevel(logging.ERROR)
     scene = load_scene(task["scene_path"])
-    spec = TrialSpec(planner=task["planner"], prior=task["prior"], res=0.1, planner_params=task["params"],
-                     max_steps=task["max_steps"])
+    spec = TrialSpec(planner=task["planner"], prior=task["prior"], res=task.get("res", 0.1),
+                     planner_params=task["params"], max_steps=task["max_steps"], place=task.get("place"))
     out = run_trial(_worker_client(task.get("server")), scene, spec, seed=task["seed"], trial=task["trial"],
                     robot_id=f"suite-{scene.name}-{task['planner']}-{task['seed']}-{os.getpid()}")
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     return {**out.record, "scene_file": task["scene_file"], "settings": task["settings"], "load_avg_1m": load}
+
+
+def execute(tasks: list[dict], jobs: int, emit) -> None:
+    """Run every task (:func:`run_task`), in ``jobs`` spawned worker processes when jobs > 1 (records
+    arrive in completion order), and call ``emit(record)`` for each."""
+    if jobs == 1 or len(tasks) <= 1:
+        for t in tasks:
+            emit(run_task(t))
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=mp.get_context("spawn")) as ex:
+        futs = [ex.submit(run_task, t) for t in tasks]
+        for f in as_completed(futs):
+            emit(f.result())
 
 
 def _scene_files(args) -> tuple[list[tuple[Path, object]], list[dict]]:
@@ -263,17 +281,7 @@ def run(args) -> int:
             print(json.dumps(rec), flush=True)
 
     try:
-        if args.jobs == 1 or len(todo) <= 1:
-            for t in todo:
-                emit(run_task(t))
-        else:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor, as_completed
-
-            with ProcessPoolExecutor(max_workers=min(args.jobs, len(todo)), mp_context=mp.get_context("spawn")) as ex:
-                futs = [ex.submit(run_task, t) for t in todo]
-                for f in as_completed(futs):
-                    emit(f.result())
+        execute(todo, args.jobs, emit)
     finally:
         out.close()
     order = {key(t): i for i, t in enumerate(tasks)}

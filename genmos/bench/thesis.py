@@ -62,6 +62,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rows", default=",".join(r[0] for r in ROWS),
                    help="comma-separated subset of: " + ", ".join(r[0] for r in ROWS))
     p.add_argument("--server", default=None, help="address of a running server (default: in-process)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="worker processes running trials in parallel, each with its own in-process server "
+                        "(or all against --server); 1 = in this process with progress bars")
     p.add_argument("--json", type=Path, default=REPO / "out" / "thesis.jsonl", dest="json_out",
                    help="JSON lines of every trial and row summary")
     p.add_argument("--planning-time", type=float, default=None, help="POUCT time per PlanAction, s")
@@ -215,6 +218,8 @@ def _finish(args, tables: list[str], trials: int, seeds: list[int]) -> int:
         cmd += f" --rows {args.rows}"
     if getattr(args, "placements", "free,surface") != "free,surface":
         cmd += f" --placements {args.placements}"
+    if getattr(args, "jobs", 1) > 1:
+        cmd += f" --jobs {args.jobs}"
     for flag, v in (("--planning-time", args.planning_time), ("--num-sims", args.num_sims)):
         if v is not None:
             cmd += f" {flag} {v}"
@@ -235,6 +240,46 @@ def _finish(args, tables: list[str], trials: int, seeds: list[int]) -> int:
     return 0
 
 
+def _run_parallel(args, scene_paths, rows, wanted_pl, params, seeds, emit) -> list[str]:
+    """Every (scene, placement, row, seed) trial in ``--jobs`` worker processes (genmos.bench.suite)."""
+    from genmos.bench.suite import execute
+    from genmos.sim.scene import load_scene
+    from genmos.sim.trial import summarize
+
+    plan, tasks = [], []
+    for path in scene_paths:
+        scene = load_scene(path)
+        for placement in placements_of(scene, wanted_pl):
+            plan.append((scene, placement))
+            for key, _label, prior, res, planner in rows:
+                for k, seed in enumerate(seeds):
+                    tasks.append({"scene_path": str(path), "scene_file": Path(path).name, "planner": planner,
+                                  "seed": seed, "trial": k, "prior": prior, "res": res,
+                                  "params": params if planner == "pouct" else {}, "max_steps": args.max_steps,
+                                  "place": "free" if placement == "free" else None, "server": args.server,
+                                  "settings": {"row": key, "placement": placement}})
+    done: list[dict] = []
+
+    def collect(rec: dict) -> None:
+        rec = {**rec, **rec.pop("settings")}
+        rec.pop("scene_file", None)
+        done.append(rec)
+        emit(rec)
+
+    execute(tasks, args.jobs, collect)
+    tables = []
+    for scene, placement in plan:
+        results = []
+        for key, label, *_ in rows:
+            recs = sorted((r for r in done if r["scene"] == scene.name and r["placement"] == placement
+                           and r["row"] == key), key=lambda r: r["seed"])
+            emit({"type": "summary", "scene": scene.name, "row": key, "placement": placement, "label": label,
+                  **summarize(recs)})
+            results.append((key, label, recs))
+        tables.append(markdown_table(scene.name, results, scene_note(scene, placement), _limit(placement)))
+    return tables
+
+
 def run(args) -> int:
     if args.from_json is not None:
         return _from_json(args)
@@ -248,6 +293,9 @@ def run(args) -> int:
         print(f"unknown rows {unknown}; choose from {[r[0] for r in ROWS]}", file=sys.stderr)
         return 2
     rows = [r for r in ROWS if r[0] in wanted]
+    if args.jobs < 1:
+        print(f"--jobs must be >= 1, got {args.jobs}", file=sys.stderr)
+        return 2
     wanted_pl = [x.strip() for x in args.placements.split(",") if x.strip()]
     if not wanted_pl or set(wanted_pl) - {"free", "surface"}:
         print(f"--placements must be a subset of free,surface; got {args.placements!r}", file=sys.stderr)
@@ -276,22 +324,26 @@ def run(args) -> int:
 
     tables = []
     try:
-        with connect(args.server) as (client, _address):
-            for path in scene_paths:
-                scene = load_scene(path)
-                for placement in placements_of(scene, wanted_pl):
-                    results = []
-                    for key, label, prior, res, planner in rows:
-                        spec = TrialSpec(planner=planner, prior=prior, res=res,
-                                         planner_params=params if planner == "pouct" else {},
-                                         max_steps=args.max_steps, place="free" if placement == "free" else None)
-                        tag = {"row": key, "placement": placement}
-                        recs = run_trials(client, scene, spec, seeds, f"{scene.name} {placement} {key}",
-                                          progress=not args.quiet, emit=lambda r, tag=tag: emit({**r, **tag}))
-                        s = summarize(recs)
-                        emit({"type": "summary", "scene": scene.name, **tag, "label": label, **s})
-                        results.append((key, label, recs))
-                    tables.append(markdown_table(scene.name, results, scene_note(scene, placement), _limit(placement)))
+        if args.jobs > 1:
+            tables = _run_parallel(args, scene_paths, rows, wanted_pl, params, seeds, emit)
+        else:
+            with connect(args.server) as (client, _address):
+                for path in scene_paths:
+                    scene = load_scene(path)
+                    for placement in placements_of(scene, wanted_pl):
+                        results = []
+                        for key, label, prior, res, planner in rows:
+                            spec = TrialSpec(planner=planner, prior=prior, res=res,
+                                             planner_params=params if planner == "pouct" else {},
+                                             max_steps=args.max_steps, place="free" if placement == "free" else None)
+                            tag = {"row": key, "placement": placement}
+                            recs = run_trials(client, scene, spec, seeds, f"{scene.name} {placement} {key}",
+                                              progress=not args.quiet, emit=lambda r, tag=tag: emit({**r, **tag}))
+                            s = summarize(recs)
+                            emit({"type": "summary", "scene": scene.name, **tag, "label": label, **s})
+                            results.append((key, label, recs))
+                        tables.append(markdown_table(scene.name, results, scene_note(scene, placement),
+                                                     _limit(placement)))
     finally:
         out.close()
     return _finish(args, tables, args.trials, seeds)

@@ -185,3 +185,21 @@ def test_thesis_bench_runs_uniform_placement_first_and_keeps_the_surface_table()
     assert "mean total 40.0 s (<= 32 s): NOT met" in free
     surface = markdown_table("two-tables", [("occupancy-32", "Occupancy (0.001 m^3)", recs)], limit_s=64.0)
     assert "(<= 64 s): met" in surface
+
+
+def test_bench_thesis_in_worker_processes(tmp_path, sim_server, capsys):
+    import json
+
+    from genmos.cli import main
+
+    out = tmp_path / "t.jsonl"
+    assert main(["bench", "thesis", "--trials", "2", "--rows", "greedy,random", "--scene",
+                 str(REPO / "scenes" / "small-room.yaml"), "--jobs", "2", "--server", sim_server[1],
+                 "--json", str(out), "--no-doc", "--quiet", "--max-steps", "20"]) == 0
+    lines = [json.loads(x) for x in out.read_text().splitlines()]
+    trials = [r for r in lines if r.get("type") != "summary"]
+    assert sorted((r["row"], r["seed"]) for r in trials) == [("greedy", 0), ("greedy", 1), ("random", 0), ("random", 1)]
+    assert {r["placement"] for r in trials} == {"scene"} and {r["planner"] for r in trials} == {"greedy", "random"}
+    summaries = [r for r in lines if r.get("type") == "summary"]
+    assert [(r["row"], r["n"]) for r in summaries] == [("random", 2), ("greedy", 2)]  # ROWS order
+    assert "**small-room** (the scene's recorded placements" in capsys.readouterr().out

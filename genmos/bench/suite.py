@@ -43,7 +43,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--planners", default=None,
                    help="comma-separated planner types (default: every type in the planner registry)")
     p.add_argument("--scene", action="append", default=None,
-                   help="only this scene name (file stem or name:; repeatable)")
+                   help="only this scene (file stem or scene name; repeatable)")
     p.add_argument("--seed", type=int, default=0, help="trial k uses seed S + k")
     p.add_argument("--prior", choices=("uniform", "occupancy", "groundtruth"), default="occupancy")
     p.add_argument("--planning-time", type=float, default=None, help="planning time per PlanAction, s")

@@ -41,6 +41,8 @@ class ServerSettings:
     max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES  # send and receive limit
     listen_poll_s: float = 0.5  # bound on one ListenServer wait before re-checking the client
     grace_s: float = 5.0  # graceful stop: in-flight RPCs get this long
+    record_dir: str | None = None  # write one Rerun recording per agent here (genmos.record)
+    view_url: str | None = None  # stream the recordings to the Rerun viewer at this gRPC URL
 
     def listen_limit(self) -> int:
         """Cap on open ListenServer streams: never every worker, so unary RPCs always get a thread."""
@@ -57,6 +59,7 @@ class GenMOSServer:
         self.registry = servicer.registry
         self.health = health_servicer
         self.settings = settings
+        self.recorder = servicer.recorder  # genmos.record: NULL_RECORDER when recording is off
 
     def set_serving(self, serving: bool = True) -> None:
         status = health_pb2.HealthCheckResponse.SERVING if serving else health_pb2.HealthCheckResponse.NOT_SERVING
@@ -64,10 +67,12 @@ class GenMOSServer:
             self.health.set(name, status)
 
     def stop(self, grace: float | None = None) -> None:
-        """Health NOT_SERVING, end ListenServer streams, then stop (in-flight RPCs get ``grace`` s)."""
+        """Health NOT_SERVING, end ListenServer streams, then stop (in-flight RPCs get ``grace`` s);
+        then close the recordings."""
         self.health.enter_graceful_shutdown()
         self.registry.reset()
         self.grpc_server.stop(self.settings.grace_s if grace is None else grace).wait()
+        self.recorder.close()
 
     def wait_for_termination(self, timeout: float | None = None) -> bool:
         return self.grpc_server.wait_for_termination(timeout)
@@ -131,8 +136,14 @@ def create_server(settings: ServerSettings | None = None, ready: bool = True) ->
             ("grpc.so_reuseport", 0),
         ],
     )
+    recorder = None
+    if settings.record_dir is not None or settings.view_url is not None:
+        from genmos.record.recorder import Recorder
+
+        recorder = Recorder(settings.record_dir, settings.view_url)
     servicer = GenMOSServicer(
-        AgentRegistry(max_listen_streams=settings.listen_limit()), listen_poll_s=settings.listen_poll_s
+        AgentRegistry(max_listen_streams=settings.listen_limit()), listen_poll_s=settings.listen_poll_s,
+        recorder=recorder,
     )
     genmos_service_pb2_grpc.add_GenMOSServicer_to_server(servicer, server)
     health_servicer = health.HealthServicer(

@@ -28,6 +28,7 @@ from genmos.proto.v1 import (
     genmos_service_pb2_grpc,
     observation_pb2,
 )
+from genmos.record.recorder import NULL_RECORDER
 from genmos.server import convert as C
 from genmos.server.registry import AgentEntry, AgentRegistry, AgentState, Event, EventType, InFlight
 
@@ -73,11 +74,14 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
 
     ``listen_poll_s`` bounds how long a ListenServer stream waits before it
     re-checks that its client is still there, so no worker thread is pinned.
+    ``recorder`` (``genmos.record``) is called after each successful region update,
+    observation and plan, under the agent's lock; the default records nothing.
     """
 
-    def __init__(self, registry: AgentRegistry | None = None, listen_poll_s: float = 0.5):
+    def __init__(self, registry: AgentRegistry | None = None, listen_poll_s: float = 0.5, recorder=None):
         self.registry = registry or AgentRegistry()
         self.listen_poll_s = listen_poll_s
+        self.recorder = recorder or NULL_RECORDER
 
     # --- lifecycle -----------------------------------------------------------------
     def CreateAgent(self, request, context):
@@ -113,6 +117,7 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
                     raise InvalidInputError("region_center can only be set on the first UpdateSearchRegion")
                 entry.agent.update_region(cloud)
                 created = False
+            self.recorder.region(entry, cloud, created)
             return agent_pb2.UpdateSearchRegionResponse(
                 state=_STATE_PB[entry.state], created=created, num_points=len(cloud)
             )
@@ -137,10 +142,13 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
 
     def DeleteAgent(self, request, context):
         self.registry.delete(request.robot_id)
+        self.recorder.close_agent(request.robot_id)
         return agent_pb2.DeleteAgentResponse()
 
     def Reset(self, request, context):
-        return agent_pb2.ResetResponse(num_deleted=self.registry.reset())
+        num_deleted = self.registry.reset()
+        self.recorder.close_agents()
+        return agent_pb2.ResetResponse(num_deleted=num_deleted)
 
     # --- observe / plan ----------------------------------------------------------------
     def ProcessObservation(self, request, context):
@@ -169,6 +177,7 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
             if result is not None:
                 entry.in_flight = None
             entry.settle()
+            self.recorder.observation(entry, pose, detections, found, planned)
             resp = observation_pb2.ProcessObservationResponse(
                 found=list(agent.found), done=bool(agent.done), num_visible=int(summary.num_visible)
             )
@@ -196,6 +205,7 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
             action_id = entry.new_action_id()
             entry.in_flight = InFlight(action_id=action_id, planned=planned)
             entry.settle()
+            self.recorder.plan(entry, planned, elapsed)
             stats = getattr(planned, "stats", {}) or {}
             return action_pb2.PlanActionResponse(
                 action=C.action_to_proto(action_id, planned),

@@ -10,6 +10,13 @@ the loop ends cleanly). A move the robot declines (``move_to`` returns False)
 is reported aborted with what the robot observes where it stopped. ``robot.stop()`` is called whenever the loop ends;
 the agent is deleted unless ``keep_agent``. Server errors propagate as
 :mod:`genmos.client.errors` exceptions after the same clean-up.
+
+With ``record`` (a ``.rrd`` path) the loop records the robot's own camera
+images, when the robot gives them (an optional ``camera_images()`` method,
+see :mod:`genmos.client.robot`), after every observation, on the same
+``step`` timeline as the server's recording (``genmos.record``): entity
+``robot/camera/<name>``, an image (H x W x 3 uint8) or a depth image
+(H x W float32, metres). This needs ``rerun-sdk``, imported only then.
 """
 
 from __future__ import annotations
@@ -75,7 +82,8 @@ class SearchLoop:
     ``retry_failed_moves``: failed moves tolerated (reported aborted, then replanned)
     before the robot counts as failed. ``listen``: follow the agent's ListenServer stream
     and, when the server asks for it, send ``robot.region_cloud()`` again before the next
-    PlanAction. Live attributes while running:
+    PlanAction. ``record``: a ``.rrd`` file for the robot's camera images (module doc).
+    Live attributes while running:
     ``planning_time_s``, ``update_time_s``, ``steps``.
     """
 
@@ -93,6 +101,7 @@ class SearchLoop:
         keep_agent: bool = False,
         retry_failed_moves: int = 0,
         listen: bool = False,
+        record: str | None = None,
     ):
         self.client = client
         self.robot = robot
@@ -106,6 +115,8 @@ class SearchLoop:
         self.keep_agent = keep_agent
         self.retry_failed_moves = retry_failed_moves
         self.listen = listen
+        self.record = record
+        self._rec = None  # rerun RecordingStream of the camera images, while running with ``record``
         self.region_requested = threading.Event()
         self.region_updates = 0
         self.planning_time_s = 0.0
@@ -131,6 +142,8 @@ class SearchLoop:
             raise _RobotFailed(f"{getattr(fn, '__name__', 'robot')}: {type(e).__name__}: {e}") from e
 
     def _send_observation(self, obs: Observation, objects_found=(), action_id=None, status="finished"):
+        if self._rec is not None:
+            self._record_images()
         pose = self._robot_call(self.robot.camera_pose)
         self._last_pose = pose
         if obs.cloud is not None and len(obs.cloud):
@@ -213,6 +226,8 @@ class SearchLoop:
             if self.listen:
                 listening = self._start_listening()
             self.client.create_planner(self.robot_id, **self.planner)
+            if self.record is not None:
+                self._open_recording()
             found |= set(self._send_observation(self._robot_call(self.robot.observe)).found)
             while True:
                 if targets <= found:
@@ -266,6 +281,7 @@ class SearchLoop:
                 listening[0].cancel()
                 listening[1].join(5.0)
             self._stop_robot()
+            self._close_recording()
             if not self.keep_agent:
                 try:
                     self.client.delete_agent(self.robot_id)
@@ -292,6 +308,42 @@ class SearchLoop:
         else:
             confirmed = tuple(self._robot_call(self.robot.signal_find, action))
         return True, confirmed, self._robot_call(self.robot.observe)
+
+    # --- camera-image recording ----------------------------------------------------------
+    def _open_recording(self) -> None:
+        import rerun as rr
+
+        self._rec = rr.RecordingStream("genmos", recording_id=f"{self.robot_id}-camera-{time.time_ns()}")
+        self._rec.set_sinks(rr.FileSink(str(self.record)))
+        self._rec.send_recording_name(f"GenMOS robot camera: {self.robot_id}")
+
+    def _record_images(self) -> None:
+        """Log ``robot.camera_images()`` at the current step; a robot without it logs nothing.
+        A failing or malformed image is logged as a warning, never a robot failure."""
+        import numpy as np
+        import rerun as rr
+
+        get = getattr(self.robot, "camera_images", None)
+        if get is None:
+            return
+        try:
+            images = get() or {}
+            self._rec.set_time("step", sequence=self.steps)
+            self._rec.set_time("wall_time", timestamp=time.time())
+            for name, img in images.items():
+                a = np.asarray(img)
+                if a.ndim == 2:
+                    self._rec.log(f"robot/camera/{name}", rr.DepthImage(a.astype(np.float32), meter=1.0))
+                else:
+                    self._rec.log(f"robot/camera/{name}", rr.Image(a))
+        except Exception as e:  # noqa: BLE001 - recording must not stop the search
+            log.warning("robot %s: camera images not recorded: %s: %s", self.robot_id, type(e).__name__, e)
+
+    def _close_recording(self) -> None:
+        if self._rec is not None:
+            self._rec.flush()
+            self._rec.disconnect()
+            self._rec = None
 
     def _record(self, action, ok, confirmed, plan_s, update_s) -> None:
         rec = StepRecord(self.steps, action, ok, tuple(confirmed), plan_s, update_s)

@@ -31,6 +31,7 @@ handled the call). Entity paths (world frame, metres, z up):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -77,8 +78,9 @@ class CameraSpec:
 @dataclass
 class AgentLog:
     """One agent's recording. Created by the Recorder on the RPC thread; every ``write_*`` runs
-    on the writer thread, in submission order. ``step`` and ``found`` are advanced by the
-    Recorder's hooks (under the agent's lock)."""
+    on the writer thread, in submission order, and calls ``gate()`` before it builds each
+    archetype (the Recorder's gate holds the writer while a PlanAction plans). ``step`` and
+    ``found`` are advanced by the Recorder's hooks (under the agent's lock)."""
 
     robot_id: str
     path: Path | None
@@ -91,8 +93,8 @@ class AgentLog:
     occupancy_version: int = -1
     rec: object = None
     _camera_path: list = field(default_factory=list)
-    _camera: CameraSpec | None = None
     _region: object = None  # genmos.octree SearchRegion (immutable)
+    gate: Callable[[], None] = lambda: None  # called before building each archetype: waits while a plan runs
 
     # --- stream --------------------------------------------------------------------
     def open(self, recording_id: str) -> None:
@@ -124,8 +126,8 @@ class AgentLog:
 
         rec = self.rec
         if region is not None:  # the agent was just created
-            self._camera = camera
             half = 0.5 * np.minimum(region.region_size, region.octree_size * region.res)
+            self.gate()
             rec.log("world/region", rr.Boxes3D(centers=[region.center], half_sizes=[half],
                                                quaternions=[rr.Quaternion(xyzw=region.rotation)],
                                                colors=[(200, 200, 200)], labels=["search region"]), static=True)
@@ -133,6 +135,7 @@ class AgentLog:
             h = 100.0  # the frustum's image size is nominal; the FOV and range are the detector's
             w = h * camera.aspect
             focal = 0.5 * w / math.tan(math.radians(camera.fov_deg) / 2.0)
+            self.gate()
             rec.log("world/camera", rr.Pinhole(focal_length=focal, width=w, height=h,
                                                camera_xyz=rr.ViewCoordinates.FLU, image_plane_distance=camera.far),
                     static=True)
@@ -140,11 +143,14 @@ class AgentLog:
         if cloud is not None and len(cloud):
             stride = max(1, math.ceil(len(cloud) / self.max_points))
             pts = np.asarray(cloud[::stride], dtype=np.float32)
+            self.gate()
             rec.log("world/cloud", rr.Points3D(pts, radii=[0.01], colors=[(150, 150, 160)]))
         if occupied is not None:
+            self.gate()
             keys = np.argwhere(occupied)
             centers = self._region.grid_to_world(keys) if len(keys) else np.zeros((0, 3))
             h = 0.5 * self._region.res
+            self.gate()
             rec.log("world/occupancy", rr.Boxes3D(centers=centers, half_sizes=[(h, h, h)],
                                                   quaternions=[rr.Quaternion(xyzw=self._region.rotation)],
                                                   colors=[(120, 120, 130, 90)], fill_mode="solid"))
@@ -157,39 +163,51 @@ class AgentLog:
         rec = self.rec
         self._at(step, wall_s)
         pose7 = np.asarray(pose7, dtype=np.float64)
+        self.gate()
         rec.log("world/camera", rr.Transform3D(translation=pose7[:3], quaternion=rr.Quaternion(xyzw=pose7[3:])))
         self._camera_path.append(pose7[:3].copy())
+        self.gate()
         rec.log("world/camera_path", rr.LineStrips3D([np.array(self._camera_path)], colors=[(255, 140, 0)]))
+        self.gate()
         rec.log("world/detections", rr.Clear(recursive=True))
         for d in detections:
             if d.has_box:
                 size = np.asarray(d.box_size, dtype=np.float64)
                 quat = [0.0, 0.0, 0.0, 1.0] if d.box_quat is None else d.box_quat
+                self.gate()
                 rec.log(f"world/detections/{d.label}",
                         rr.Boxes3D(centers=[d.box_center], half_sizes=[0.5 * size], quaternions=[rr.Quaternion(xyzw=quat)],
                                    colors=[(255, 60, 60)], labels=[f"{d.label} {d.score:.2f}"]))
             else:
+                self.gate()
                 rec.log("events", rr.TextLog(f"step {step}: label-only detection of {d.label} (score {d.score:.2f})",
                                              level="INFO"))
         region = self._region
         for oid, values in beliefs.items():
+            self.gate()
             keys, probs = top_cells(values, self.top_k)
             centers = region.grid_to_world(keys) if len(keys) else np.zeros((0, 3))
             h = 0.5 * region.res
+            self.gate()
             rec.log(f"world/belief/{oid}",
                     rr.Boxes3D(centers=centers, half_sizes=[(h, h, h)], colors=prob_colors(probs), fill_mode="solid"),
                     rr.AnyValues(prob=probs))
+            self.gate()
             rec.log(f"belief/{oid}/top_mass", rr.Scalars(float(probs.sum())))
         if find is not None:
             declared, confirmed = find
             wrong = [i for i in declared if i not in confirmed]
             text = f"step {step}: Find {list(declared)} -> confirmed {list(confirmed)}"
+            self.gate()
             rec.log("events", rr.TextLog(text + (f", wrong {wrong}" if wrong else ""), level="WARN" if wrong else "INFO"))
         for oid, loc in newly_found.items():
+            self.gate()
             rec.log(f"world/found/{oid}", rr.Points3D([loc], radii=[0.05], colors=[(40, 220, 40)],
                                                       labels=[f"{oid} found (step {step})"]))
         if newly_found:
+            self.gate()
             rec.log("events", rr.TextLog(f"step {step}: found {sorted(newly_found)}", level="INFO"))
+        self.gate()
         rec.log("search/num_found", rr.Scalars(float(len(self.found))))
 
     def write_plan(self, step, wall_s, kind, goal_pose7, find_locations, stats, rpc_s, graph) -> None:
@@ -201,22 +219,32 @@ class AgentLog:
         self._at(step, wall_s)
         if graph is not None:
             nodes, edges = graph
+            self.gate()
             rec.log("world/view_graph/nodes", rr.Points3D(nodes, radii=[0.03], colors=[(80, 160, 255)],
                                                           labels=[str(i) for i in range(len(nodes))]))
+            self.gate()
             rec.log("world/view_graph/edges", rr.LineStrips3D(nodes[edges] if len(edges) else np.zeros((0, 2, 3)),
                                                               colors=[(80, 160, 255, 120)], radii=[0.005]))
         if kind == "move":
+            self.gate()
             rec.log("world/plan/find", rr.Clear(recursive=False))
+            self.gate()
             rec.log("world/plan/goal", rr.Points3D([goal_pose7[:3]], radii=[0.04], colors=[(255, 200, 0)],
                                                    labels=[f"goal (step {step})"]))
         else:
             ids = list(find_locations)
+            self.gate()
             rec.log("world/plan/goal", rr.Clear(recursive=False))
+            self.gate()
             rec.log("world/plan/find", rr.Points3D([find_locations[i] for i in ids], radii=[0.05],
                                                    colors=[(255, 0, 200)], labels=[f"Find {i}" for i in ids]))
+            self.gate()
             rec.log("events", rr.TextLog(f"step {step}: planned Find {ids}", level="INFO"))
+        self.gate()
         rec.log("planner/num_sims", rr.Scalars(float(stats.get("num_sims", 0))))
+        self.gate()
         rec.log("planner/max_depth", rr.Scalars(float(stats.get("max_depth", 0))))
+        self.gate()
         rec.log("planner/planning_time_s", rr.Scalars(float(stats.get("planning_time_s", rpc_s))))
 
     def write_truth(self, objects: dict, obstacles) -> None:
@@ -225,9 +253,11 @@ class AgentLog:
 
         rec = self.rec
         for oid, (center, size) in objects.items():
+            self.gate()
             rec.log(f"truth/objects/{oid}", rr.Boxes3D(centers=[center], half_sizes=[0.5 * np.asarray(size)],
                                                        colors=[(0, 255, 255)], labels=[f"{oid} (truth)"]), static=True)
         if obstacles is not None and len(obstacles[0]):
             lo, hi = (np.asarray(a, dtype=np.float64) for a in obstacles)
+            self.gate()
             rec.log("truth/obstacles", rr.Boxes3D(centers=0.5 * (lo + hi), half_sizes=0.5 * (hi - lo),
                                                   colors=[(160, 120, 80)]), static=True)

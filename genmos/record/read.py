@@ -32,8 +32,8 @@ def read_rows(path: str | Path) -> dict[str, list[dict]]:
         entity = chunk.entity_path.lstrip("/")
         for i in range(rb.num_rows):
             rows[entity].append({k: v[i] for k, v in cols.items()})
-    for entity in rows:
-        rows[entity].sort(key=lambda r: r[_ROW_ID])
+    for entity_rows in rows.values():
+        entity_rows.sort(key=lambda r: r[_ROW_ID])
     return dict(rows)
 
 

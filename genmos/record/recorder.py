@@ -7,7 +7,10 @@ ground-level beliefs, the occupancy grid when it changed, the graph when it
 was resampled; the planned action and its stats in ``plan``, which copies
 nothing but the graph) and queues a job; the writer thread turns the copies
 into Rerun archetypes and logs them (``genmos.record.agent_log`` lists the
-entities). The queue is bounded (``queue_size`` jobs): a hook waits only when
+entities). The servicer runs each PlanAction's planning inside
+:meth:`Recorder.planning`; the writer holds off while any plan runs (it checks
+before each archetype it builds), so it does not compete with the planner for
+the interpreter. The queue is bounded (``queue_size`` jobs): a hook waits only when
 the writer is that far behind. :data:`NULL_RECORDER` has the same hooks and
 does nothing (the server's default: recording off costs a method call).
 
@@ -19,6 +22,7 @@ A job that raises is logged and counted in ``errors``; the search goes on.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
 import re
@@ -38,11 +42,17 @@ log = logging.getLogger("genmos.record")
 DEFAULT_VIEW_URL = "rerun+http://127.0.0.1:9876/proxy"
 
 
+_NO_CONTEXT = contextlib.nullcontext()
+
+
 class NullRecorder:
     """Recording off: every hook is a no-op."""
 
     enabled = False
     paths: tuple = ()
+
+    def planning(self):
+        return _NO_CONTEXT
 
     def region(self, entry, cloud, created: bool) -> None:
         pass
@@ -113,6 +123,10 @@ class Recorder:
         self._lock = threading.Lock()
         self._q: queue.Queue = queue.Queue(maxsize=queue_size)
         self._closed = False
+        self._plans = 0  # PlanActions planning right now
+        self._plans_lock = threading.Lock()
+        self._idle = threading.Event()  # set when no plan runs
+        self._idle.set()
         self._thread = threading.Thread(target=self._work, name="genmos-recorder", daemon=True)
         self._thread.start()
 
@@ -128,6 +142,23 @@ class Recorder:
             except Exception as e:  # noqa: BLE001 - a recording problem must not stop the search
                 self.errors += 1
                 log.warning("recording job %s failed: %s: %s", getattr(fn, "__name__", fn), type(e).__name__, e)
+
+    @contextlib.contextmanager
+    def planning(self):
+        """Around a PlanAction's planning: the writer thread waits until it ends."""
+        with self._plans_lock:
+            self._plans += 1
+            self._idle.clear()
+        try:
+            yield
+        finally:
+            with self._plans_lock:
+                self._plans -= 1
+                if self._plans == 0:
+                    self._idle.set()
+
+    def _gate(self) -> None:
+        self._idle.wait()
 
     def _submit(self, fn: Callable, *args) -> None:
         self._q.put((fn, args))
@@ -158,7 +189,7 @@ class Recorder:
             if held is not None:
                 self._submit(held[1].close)
             alog = AgentLog(entry.robot_id, self._new_path(entry.robot_id), self.view_url, self.top_k,
-                            self.max_points)
+                            self.max_points, gate=self._gate)
             if alog.path is not None:
                 self.paths.append(alog.path)
             self._logs[entry.robot_id] = (weakref.ref(entry), alog)
@@ -191,6 +222,8 @@ class Recorder:
         self._closed = True
         self.close_agents()
         self._q.put(None)
+        with self._plans_lock:  # a plan still running must not hold the last writes back
+            self._idle.set()
         self._thread.join()
 
     # --- hooks (RPC threads, agent lock held) ---------------------------------------------

@@ -141,6 +141,8 @@ def create_server(settings: ServerSettings | None = None, ready: bool = True) ->
         from genmos.record.recorder import Recorder
 
         recorder = Recorder(settings.record_dir, settings.view_url)
+        log.info("recording every agent%s%s", f" into {settings.record_dir}" if settings.record_dir else "",
+                 f", streaming to {settings.view_url}" if settings.view_url else "")
     servicer = GenMOSServicer(
         AgentRegistry(max_listen_streams=settings.listen_limit()), listen_poll_s=settings.listen_poll_s,
         recorder=recorder,

@@ -195,7 +195,8 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
             self._alive(entry)
             agent = entry.require_can_plan()
             t0 = time.perf_counter()
-            planned = agent.plan(cancel=lambda: entry.deleted or not context.is_active())
+            with self.recorder.planning():
+                planned = agent.plan(cancel=lambda: entry.deleted or not context.is_active())
             elapsed = time.perf_counter() - t0
             self._alive(entry)
             if not context.is_active():

@@ -13,7 +13,7 @@ import json
 import sys
 from pathlib import Path
 
-from genmos.errors import InvalidConfigError
+from genmos.errors import InvalidConfigError, InvalidInputError
 from genmos.sim.agent_config import PLANNERS, PRIORS
 
 
@@ -50,6 +50,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-steps", type=_positive(int), default=200, help="actions per trial at most")
     p.add_argument("--depth-cloud", action="store_true", help="send the depth camera's points with each observation")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no per-trial JSON on stdout")
+    p.add_argument("--record", type=Path, default=None, metavar="DIR",
+                   help="write one Rerun recording per trial into DIR, with the ground truth (in-process server)")
 
 
 def planner_params(args) -> dict:
@@ -61,8 +63,9 @@ def planner_params(args) -> dict:
     return out
 
 
-def run_trials(client, scene, spec, seeds, label: str, progress: bool = True, emit=None) -> list[dict]:
-    """Run one trial per seed with a progress bar (stderr); ``emit(record)`` after each trial."""
+def run_trials(client, scene, spec, seeds, label: str, progress: bool = True, emit=None, wrap_step=None) -> list[dict]:
+    """Run one trial per seed with a progress bar (stderr); ``emit(record)`` after each trial.
+    ``wrap_step(robot_id, on_step)`` may wrap each trial's step callback (recording adds the truth)."""
     from tqdm import tqdm
 
     from genmos.sim.trial import run_trial
@@ -75,8 +78,9 @@ def run_trials(client, scene, spec, seeds, label: str, progress: bool = True, em
                 bar.set_postfix_str(refresh=False, s=f"seed {seed} found {len(robot.found)}/{len(scene.objects)} "
                                     f"moves {len(robot.trajectory) - 1} motion {robot.motion_time_s:.0f}s")
 
-            out = run_trial(client, scene, spec, seed=seed, trial=k, robot_id=f"sim-{scene.name}-{spec.planner}-{spec.prior}-{seed}".replace(" ", "_"),
-                            on_step=status)
+            robot_id = f"sim-{scene.name}-{spec.planner}-{spec.prior}-{seed}".replace(" ", "_")
+            out = run_trial(client, scene, spec, seed=seed, trial=k, robot_id=robot_id,
+                            on_step=status if wrap_step is None else wrap_step(robot_id, status))
             records.append(out.record)
             if emit is not None:
                 emit(out.record)
@@ -91,6 +95,9 @@ def run(args) -> int:
     from genmos.sim.trial import TrialSpec, connect, format_table
 
     scene = load_scene(args.scene)
+    if args.record is not None and args.server is not None:
+        raise InvalidInputError("--record needs the in-process server (it adds the ground truth); to record "
+                                "the searches on a running server, start it with `genmos serve --record DIR`")
     if args.config is not None and not args.config.is_file():
         raise InvalidConfigError(f"{args.config}: agent config file not found")
     # --prior replaces the priors of a --config file only when given; the record names the prior used
@@ -113,9 +120,17 @@ def run(args) -> int:
             print(line, flush=True)
 
     try:
-        with connect(args.server) as (client, _address):
-            label = f"{scene.name} {args.planner} {prior or 'config'}"
-            records = run_trials(client, scene, spec, seeds, label, progress=not args.quiet, emit=emit)
+        label = f"{scene.name} {args.planner} {prior or 'config'}"
+        if args.record is None:
+            with connect(args.server) as (client, _address):
+                records = run_trials(client, scene, spec, seeds, label, progress=not args.quiet, emit=emit)
+        else:
+            from genmos.record.sim import recording_connect, with_truth
+
+            with recording_connect(args.record) as (client, _address, server):
+                records = run_trials(client, scene, spec, seeds, label, progress=not args.quiet, emit=emit,
+                                     wrap_step=lambda rid, step: with_truth(server, rid, step))
+            print(f"recordings: {', '.join(str(p) for p in server.recorder.paths)}", file=sys.stderr)
     finally:
         if out_file:
             out_file.close()

@@ -4,12 +4,15 @@ Starts a server in this process (unless ``--server``), runs one trial on
 ``scenes/two-tables.yaml`` with POUCT and the occupancy prior, prints what
 happens at every step, keeps the agent to ask it for its beliefs
 (GetObjectBeliefs) and view graph (GetRobotBelief), and draws them with the
-scene, the camera path and where each target was found.
+scene, the camera path and where each target was found. ``--record [DIR]``
+also writes the search's Rerun recording, with the ground truth, to
+``DIR/demo-<scene>.rrd`` (DIR defaults to ``out``).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 from pathlib import Path
 
@@ -29,6 +32,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("out") / "demo.png", help="picture to write")
     p.add_argument("--planning-time", type=float, default=None, help="POUCT time per PlanAction, s")
     p.add_argument("--num-sims", type=int, default=None, help="POUCT simulations per PlanAction")
+    p.add_argument("--record", type=Path, nargs="?", const=Path("out"), default=None, metavar="DIR",
+                   help="write the Rerun recording of the search into DIR (default out/; in-process server)")
 
 
 def _yaw_pitch(quat) -> tuple[float, float]:
@@ -72,7 +77,26 @@ def run(args) -> int:
     robot_id = f"demo-{scene.name}"
     snapshots = []
     found_at: dict[str, int] = {}
-    with connect(args.server) as (client, address):
+    if args.record is not None and args.server is not None:
+        from genmos.errors import InvalidInputError
+
+        raise InvalidInputError("--record needs the in-process server; to record on a running server, "
+                                "start it with `genmos serve --record DIR`")
+    recording = []  # the recording in-process server, with --record
+
+    @contextlib.contextmanager
+    def connection():
+        if args.record is None:
+            with connect(args.server) as pair:
+                yield pair
+        else:
+            from genmos.record.sim import recording_connect
+
+            with recording_connect(args.record) as (c, address, server):
+                recording.append(server)
+                yield c, address
+
+    with connection() as (client, address):
         print(f"GenMOS demo: scene {scene.name}, {args.planner.upper()} planner, {args.prior} prior, "
               f"seed {args.seed}, server {address}")
 
@@ -92,6 +116,10 @@ def run(args) -> int:
                 snapshots.append(snap)
             previous["snap"] = snap
 
+        if recording:
+            from genmos.record.sim import with_truth
+
+            on_step = with_truth(recording[0], robot_id, on_step)
         out = run_trial(client, scene, spec, seed=args.seed, trial=0, robot_id=robot_id, on_step=on_step,
                         keep_agent=True)
         try:
@@ -113,4 +141,7 @@ def run(args) -> int:
     print(summary)
     path = draw_demo(args.out, scene, out.positions, snapshots, found_at, summary)
     print(f"picture: {path}")
+    if recording:
+        print(f"recording: {', '.join(str(p) for p in recording[0].recorder.paths)} "
+              f"(open it with `genmos view FILE`)")
     return 0

@@ -9,13 +9,14 @@ voxels of one object). Targets: update_region_ms <= 150, process_observation_ms 
 In-process it also times the same two calls on the core agent directly
 (``core_*_ms``), so the wire's share is the difference.
 
-``recording`` (in-process only; ``--no-recording`` skips it): the same agent
-on a second in-process server that records it (``genmos serve --record``),
-given the same calls as a fresh agent on the plain server, then PlanAction
-timed alternately on the two (each plan followed by a ProcessObservation with a
-detection, reported aborted, whose recording job the writer then does while
-the next plan runs), so machine load hits both alike: ``plan_action_ms`` vs
-``plain_plan_action_ms`` (medians), ``plan_slowdown_pct`` (target <= 5), and
+``recording`` (``--no-recording`` skips it): two ``genmos serve`` processes on
+loopback, a plain one and one with ``--record``, each given the same agent and
+the same calls, then PlanAction timed alternately on the two (each plan
+followed by a ProcessObservation with a detection, reported aborted, whose
+recording job the writer then does while the next plan runs), so machine load
+hits both alike: ``plan_action_ms`` vs
+``plain_plan_action_ms`` (medians), ``plan_slowdown_pct`` (the median over the
+pairs of recorded / plain, minus 1, in %; target <= 5), and
 ``update_region_ms`` / ``process_observation_ms`` on both.
 """
 
@@ -26,6 +27,7 @@ import functools
 import json
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -91,7 +93,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plan-repeats", type=int, default=7, help="repeats of PlanAction")
     parser.add_argument("--num-sims", type=int, default=200, help="POUCT simulations per PlanAction")
     parser.add_argument("--no-recording", action="store_true", help="skip the recording-on variant")
-    parser.add_argument("--record-repeats", type=int, default=15, help="PlanAction pairs of the recording variant")
+    parser.add_argument("--record-repeats", type=int, default=31, help="PlanAction pairs of the recording variant")
 
 
 START_POSE = ((-1.3, -1.3, 1.2), (0.0, 0.0, 0.3826834, 0.9238795))  # looks diagonally across
@@ -112,56 +114,88 @@ def _next_region(c, robot: str, clouds, counter) -> None:
     c.update_search_region(robot, clouds[next(counter) % len(clouds)])
 
 
-def _recording_variant(args, plain_address: str, clouds) -> dict:
-    """The same agent on the plain server and on a recording one, the same calls on both,
-    PlanAction timed alternately (see the module doc)."""
+def _spawn_server(extra: list[str]):
+    """``genmos serve`` in a subprocess on a free loopback port; returns (process, address) once SERVING."""
+    import socket
+    import subprocess
+    import sys
+
+    from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+    from genmos.client.client import GenMOSClient
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "genmos.cli", "serve", "--port", str(port),
+                             "--log-level", "WARNING", *extra])
+    address = f"127.0.0.1:{port}"
+    with GenMOSClient(address) as c:
+        c.wait_ready(timeout=300.0)
+        stub = health_pb2_grpc.HealthStub(c.channel)
+        deadline = time.monotonic() + 300.0
+        while stub.Check(health_pb2.HealthCheckRequest(service="")).status != health_pb2.HealthCheckResponse.SERVING:
+            if time.monotonic() > deadline:
+                proc.kill()
+                raise RuntimeError(f"genmos serve at {address} did not become SERVING")
+            time.sleep(0.2)
+    return proc, address
+
+
+def _stop_server(proc) -> None:
+    import signal
+
+    proc.send_signal(signal.SIGINT)  # graceful: the recorder closes its files
+    proc.wait(timeout=120)
+
+
+def _recording_variant(args, clouds) -> dict:
+    """The same agent on a plain and on a recording ``genmos serve`` (two processes, so neither
+    shares the other's interpreter), the same calls on both, PlanAction timed alternately."""
     import tempfile
 
     from genmos.client.client import GenMOSClient
     from genmos.client.types import Box3D, Detection, Pose
-    from genmos.server.app import ServerSettings, create_server
 
     det = [Detection("cup", 0.9, Box3D(Pose((0.0, 0.0, 0.8)), (0.126, 0.126, 0.126)))]
     with tempfile.TemporaryDirectory(prefix="genmos-bench-rec-") as tmp:
-        server, port = create_server(ServerSettings(port=0, record_dir=tmp))
+        servers = {"plain": _spawn_server([]), "rec": _spawn_server(["--record", tmp])}
         try:
-            with GenMOSClient(plain_address, timeout=120.0) as pc, \
-                    GenMOSClient(f"127.0.0.1:{port}", timeout=120.0) as rc:
-                sides = {"plain": (pc, "bench-plain"), "rec": (rc, "bench-rec")}
-                times: dict = {"plain": [], "rec": []}
-                upd: dict = {"plain": [], "rec": []}
-                obs: dict = {"plain": [], "rec": []}
-                for side, (c, robot) in sides.items():
-                    start = _setup_agent(c, robot, clouds[0], args.num_sims)
-                    upd[side] = _median_ms(functools.partial(_next_region, c, robot, clouds, iter(range(10**9))),
-                                           args.repeats)
-                    obs[side] = _median_ms(functools.partial(c.process_observation, robot, start, det), args.repeats)
-                for k in range(args.record_repeats):
-                    for side in ("plain", "rec") if k % 2 == 0 else ("rec", "plain"):
-                        c, robot = sides[side]
-                        t0 = time.perf_counter()
-                        action = c.plan_action(robot)
-                        times[side].append((time.perf_counter() - t0) * 1e3)
-                        c.process_observation(robot, start, det, action_id=action.action_id, status="aborted")
-                for c, robot in sides.values():
-                    c.delete_agent(robot)
-                server.recorder.flush()
-                errors = server.recorder.errors
-                size = sum(p.stat().st_size for p in server.recorder.paths if p.exists())
+            clients = {side: GenMOSClient(addr, timeout=120.0) for side, (_p, addr) in servers.items()}
+            times: dict = {"plain": [], "rec": []}
+            upd: dict = {}
+            obs: dict = {}
+            for side, c in clients.items():
+                start = _setup_agent(c, "bench", clouds[0], args.num_sims)
+                upd[side] = _median_ms(functools.partial(_next_region, c, "bench", clouds, iter(range(10**9))),
+                                       args.repeats)
+                obs[side] = _median_ms(functools.partial(c.process_observation, "bench", start, det), args.repeats)
+            for k in range(args.record_repeats):
+                for side in ("plain", "rec") if k % 2 == 0 else ("rec", "plain"):
+                    c = clients[side]
+                    t0 = time.perf_counter()
+                    action = c.plan_action("bench")
+                    times[side].append((time.perf_counter() - t0) * 1e3)
+                    c.process_observation("bench", start, det, action_id=action.action_id, status="aborted")
+            for c in clients.values():
+                c.delete_agent("bench")
+                c.close()
         finally:
-            server.stop(0)
+            for proc, _addr in servers.values():
+                _stop_server(proc)
+        size = sum(f.stat().st_size for f in Path(tmp).glob("*.rrd"))
     p, r = statistics.median(times["plain"]), statistics.median(times["rec"])
+    ratio = statistics.median(a / b for a, b in zip(times["rec"], times["plain"]))
     return {
         "plan_action_ms": round(r, 2),
         "plain_plan_action_ms": round(p, 2),
-        "plan_slowdown_pct": round(100.0 * (r / p - 1.0), 2),
+        "plan_slowdown_pct": round(100.0 * (ratio - 1.0), 2),
         "update_region_ms": upd["rec"],
         "plain_update_region_ms": upd["plain"],
         "process_observation_ms": obs["rec"],
         "plain_process_observation_ms": obs["plain"],
         "plan_pairs": args.record_repeats,
         "rrd_bytes": size,
-        "writer_errors": errors,
         "target_slowdown_pct": 5.0,
     }
 
@@ -210,13 +244,11 @@ def run(args: argparse.Namespace) -> int:
                 c.process_observation(robot, start, action_id=action.action_id, status="aborted")
             get_beliefs_ms = _median_ms(lambda: c.get_object_beliefs(robot, ["cup"], top_k=1000), args.repeats)
             core = _core_times(server, robot, clouds, poses, args.repeats) if server is not None else {}
-            recording = None
-            if server is not None and not args.no_recording:
-                recording = _recording_variant(args, address, clouds)
             c.delete_agent(robot)
     finally:
         if server is not None:
             server.stop(0)
+    recording = None if args.no_recording else _recording_variant(args, clouds)
     out = {
         "update_region_ms": update_region_ms,
         "process_observation_ms": process_observation_ms,

@@ -49,7 +49,7 @@ def prob_colors(probs: np.ndarray) -> np.ndarray:
     t = p / max(float(p.max()), 1e-300)
     x = np.linspace(0.0, 1.0, len(_RAMP))
     rgb = np.stack([np.interp(t, x, _RAMP[:, c]) for c in range(3)], axis=1)
-    alpha = 40.0 + 215.0 * t
+    alpha = 10.0 + 245.0 * t  # the many near-zero cells stay faint
     return np.concatenate([rgb, alpha[:, None]], axis=1).astype(np.uint8)
 
 
@@ -64,6 +64,33 @@ def top_cells(values: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     lin = nz[np.lexsort((nz, -flat[nz]))]
     keys = np.stack(np.unravel_index(lin, values.shape), axis=1)
     return keys, flat[lin] / total
+
+
+def default_blueprint(region):
+    """The viewer layout of a search: a 3D view of ``world/`` and ``truth/`` looking at the region
+    from a corner above, the planner and belief scalars, the event log; the ``step`` timeline,
+    following the latest step (live) / showing the last one (a file)."""
+    import rerun.blueprint as rrb
+
+    half = 0.5 * np.minimum(region.region_size, region.octree_size * region.res)
+    corner = region.center + region.R @ (half * np.array([-1.6, -1.3, 1.7]))
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(name="search", origin="/", contents=["+ /world/**", "+ /truth/**"],
+                              eye_controls=rrb.EyeControls3D(position=corner, look_target=region.center,
+                                                             eye_up=[0.0, 0.0, 1.0])),
+            rrb.Vertical(
+                rrb.TimeSeriesView(name="planner", origin="/planner"),
+                rrb.TimeSeriesView(name="belief mass in the logged cells", origin="/belief"),
+                rrb.TimeSeriesView(name="targets found", origin="/search"),
+                rrb.TextLogView(name="events", origin="/events"),
+            ),
+            column_shares=[3, 1],
+        ),
+        rrb.TimePanel(timeline="step", play_state="following"),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+    )
 
 
 @dataclass
@@ -130,8 +157,10 @@ class AgentLog:
             self.gate()
             rec.log("world/region", rr.Boxes3D(centers=[region.center], half_sizes=[half],
                                                quaternions=[rr.Quaternion(xyzw=region.rotation)],
-                                               colors=[(200, 200, 200)], labels=["search region"]), static=True)
+                                               colors=[(200, 200, 200)], labels=["search region"],
+                                               fill_mode="majorwireframe", radii=[0.005]), static=True)
             self._region = region
+            rec.send_blueprint(default_blueprint(region))
             h = 100.0  # the frustum's image size is nominal; the FOV and range are the detector's
             w = h * camera.aspect
             focal = 0.5 * w / math.tan(math.radians(camera.fov_deg) / 2.0)
@@ -153,7 +182,7 @@ class AgentLog:
             self.gate()
             rec.log("world/occupancy", rr.Boxes3D(centers=centers, half_sizes=[(h, h, h)],
                                                   quaternions=[rr.Quaternion(xyzw=self._region.rotation)],
-                                                  colors=[(120, 120, 130, 90)], fill_mode="solid"))
+                                                  colors=[(120, 120, 130, 60)], fill_mode="solid"))
 
     def write_observation(self, step, wall_s, pose7, detections, beliefs, newly_found, find) -> None:
         """``beliefs``: object id -> dense (S, S, S) values; ``newly_found``: id -> world location;

@@ -6,7 +6,7 @@ happens at every step, keeps the agent to ask it for its beliefs
 (GetObjectBeliefs) and view graph (GetRobotBelief), and draws them with the
 scene, the camera path and where each target was found. ``--record [DIR]``
 also writes the search's Rerun recording, with the ground truth, to
-``DIR/demo-<scene>.rrd`` (DIR defaults to ``out``).
+``DIR/demo-<scene>.rrd`` (DIR defaults to ``out``; the file is replaced).
 """
 
 from __future__ import annotations
@@ -92,6 +92,7 @@ def run(args) -> int:
         else:
             from genmos.record.sim import recording_connect
 
+            (args.record / f"{robot_id}.rrd").unlink(missing_ok=True)  # the demo's own file: replaced
             with recording_connect(args.record) as (c, address, server):
                 recording.append(server)
                 yield c, address

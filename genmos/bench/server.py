@@ -14,10 +14,13 @@ loopback, a plain one and one with ``--record``, each given the same agent and
 the same calls, then PlanAction timed alternately on the two (each plan
 followed by a ProcessObservation with a detection, reported aborted, whose
 recording job the writer then does while the next plan runs), so machine load
-hits both alike: ``plan_action_ms`` vs
-``plain_plan_action_ms`` (medians), ``plan_slowdown_pct`` (the median over the
-pairs of recorded / plain, minus 1, in %; target <= 5), and
-``update_region_ms`` / ``process_observation_ms`` on both.
+hits both alike: ``plan_action_ms`` vs ``plain_plan_action_ms`` (medians of
+wall time), ``plan_slowdown_pct`` (the median over the pairs of recorded /
+plain, minus 1, in %; target <= 5), ``plan_cpu_ms`` vs ``plain_plan_cpu_ms``
+(CPU time of the whole server process, every thread, during a PlanAction:
+mean over the plans; unlike wall time it does not grow with the machine's
+load) and ``plan_cpu_overhead_pct``, and ``update_region_ms`` /
+``process_observation_ms`` on both.
 """
 
 from __future__ import annotations
@@ -149,10 +152,18 @@ def _stop_server(proc) -> None:
     proc.wait(timeout=120)
 
 
+def _cpu_s(proc) -> float:
+    """CPU seconds (user + system) a process has used so far, every thread."""
+    t = proc.cpu_times()
+    return t.user + t.system
+
+
 def _recording_variant(args, clouds) -> dict:
     """The same agent on a plain and on a recording ``genmos serve`` (two processes, so neither
     shares the other's interpreter), the same calls on both, PlanAction timed alternately."""
     import tempfile
+
+    import psutil
 
     from genmos.client.client import GenMOSClient
     from genmos.client.types import Box3D, Detection, Pose
@@ -170,12 +181,16 @@ def _recording_variant(args, clouds) -> dict:
                 upd[side] = _median_ms(functools.partial(_next_region, c, "bench", clouds, iter(range(10**9))),
                                        args.repeats)
                 obs[side] = _median_ms(functools.partial(c.process_observation, "bench", start, det), args.repeats)
+            procs = {side: psutil.Process(proc.pid) for side, (proc, _a) in servers.items()}
+            cpu: dict = {"plain": 0.0, "rec": 0.0}
             for k in range(args.record_repeats):
                 for side in ("plain", "rec") if k % 2 == 0 else ("rec", "plain"):
                     c = clients[side]
+                    c0 = _cpu_s(procs[side])
                     t0 = time.perf_counter()
                     action = c.plan_action("bench")
                     times[side].append((time.perf_counter() - t0) * 1e3)
+                    cpu[side] += _cpu_s(procs[side]) - c0
                     c.process_observation("bench", start, det, action_id=action.action_id, status="aborted")
             for c in clients.values():
                 c.delete_agent("bench")
@@ -186,7 +201,11 @@ def _recording_variant(args, clouds) -> dict:
         size = sum(f.stat().st_size for f in Path(tmp).glob("*.rrd"))
     p, r = statistics.median(times["plain"]), statistics.median(times["rec"])
     ratio = statistics.median(a / b for a, b in zip(times["rec"], times["plain"]))
+    n = args.record_repeats
     return {
+        "plan_cpu_ms": round(1e3 * cpu["rec"] / n, 2),
+        "plain_plan_cpu_ms": round(1e3 * cpu["plain"] / n, 2),
+        "plan_cpu_overhead_pct": round(100.0 * (cpu["rec"] / cpu["plain"] - 1.0), 2),
         "plan_action_ms": round(r, 2),
         "plain_plan_action_ms": round(p, 2),
         "plan_slowdown_pct": round(100.0 * (ratio - 1.0), 2),

@@ -4,8 +4,9 @@ With a display the native viewer of the installed ``rerun-sdk`` opens the files
 (several files with their own recordings open side by side). Without one it
 prints how to look at them: on another machine, or in a browser through
 Rerun's web viewer served from this machine (``--web``, which needs no
-internet: the viewer ships in the package). ``--summary`` prints what each
-recording holds (read back with Rerun's reader) instead.
+internet: the viewer ships in the package; it listens on loopback, ports 9090
+and 9876). ``--summary`` prints what each recording holds (read back with
+Rerun's reader) instead.
 """
 
 from __future__ import annotations
@@ -51,7 +52,8 @@ def how_to_open(files: list[Path]) -> str:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("files", nargs="+", type=Path, metavar="FILE.rrd", help="recordings to open")
     p.add_argument("--web", action="store_true",
-                   help=f"serve Rerun's web viewer with the files on http://localhost:{WEB_PORT} (Ctrl-C stops)")
+                   help=f"serve Rerun's web viewer with the files on http://localhost:{WEB_PORT}, loopback only "
+                        "(Ctrl-C stops)")
     p.add_argument("--summary", action="store_true", help="print what each recording holds, open nothing")
 
 
@@ -71,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
     files = [str(f) for f in args.files]
     if args.web:
         print(f"serving Rerun's web viewer on http://localhost:{WEB_PORT} (Ctrl-C stops)", flush=True)
-        return subprocess.call([exe, "--web-viewer", "--web-viewer-port", str(WEB_PORT), *files])
+        return subprocess.call([exe, "--bind", "127.0.0.1", "--web-viewer", "--web-viewer-port", str(WEB_PORT),
+                                *files])
     if not has_display():
         print(how_to_open(args.files))
         return 0

@@ -10,14 +10,15 @@ into Rerun archetypes and logs them (``genmos.record.agent_log`` lists the
 entities). The servicer runs each PlanAction's planning inside
 :meth:`Recorder.planning`; the writer holds off while any plan runs (it checks
 before each archetype it builds), so it does not compete with the planner for
-the interpreter. The queue is bounded (``queue_size`` jobs): a hook waits only when
-the writer is that far behind. :data:`NULL_RECORDER` has the same hooks and
-does nothing (the server's default: recording off costs a method call).
+the interpreter. The queue is bounded (``queue_size`` jobs and
+``max_pending_bytes`` of copies, 256 MiB): a hook waits only when the writer
+is that far behind. :data:`NULL_RECORDER` has the same hooks and does
+nothing (the server's default: recording off costs a method call).
 
 A recording is opened when a hook first sees an agent and closed (flushed,
 file complete) when the agent is deleted, on Reset, or by :meth:`Recorder.close`.
 Files are ``DIR/<robot_id>.rrd`` (``<robot_id>-2.rrd`` ... when the name is taken).
-A job that raises is logged and counted in ``errors``; the search goes on.
+A job or hook that raises is logged and counted in ``errors``; the search goes on.
 """
 
 from __future__ import annotations
@@ -106,7 +107,7 @@ class Recorder:
     enabled = True
 
     def __init__(self, directory: str | Path | None = None, view_url: str | None = None, top_k: int = 1000,
-                 max_points: int = 20_000, queue_size: int = 256):
+                 max_points: int = 20_000, queue_size: int = 256, max_pending_bytes: int = 256 * 2**20):
         import rerun  # noqa: F401 - fail here, at start-up, when the package is missing
 
         if directory is None and view_url is None:
@@ -117,6 +118,9 @@ class Recorder:
         self.view_url = view_url
         self.top_k = int(top_k)
         self.max_points = int(max_points)
+        self.max_pending_bytes = int(max_pending_bytes)
+        self._pending_bytes = 0
+        self._room = threading.Condition()
         self.errors = 0
         self.paths: list[Path] = []  # every recording file opened, in order
         self._logs: dict[str, tuple[weakref.ref, AgentLog]] = {}
@@ -136,16 +140,21 @@ class Recorder:
             job = self._q.get()
             if job is None:
                 return
-            fn, args = job
+            fn, args, nbytes = job
             try:
                 fn(*args)
             except Exception as e:  # noqa: BLE001 - a recording problem must not stop the search
                 self.errors += 1
                 log.warning("recording job %s failed: %s: %s", getattr(fn, "__name__", fn), type(e).__name__, e)
+            finally:
+                if nbytes:
+                    with self._room:
+                        self._pending_bytes -= nbytes
+                        self._room.notify_all()
 
     @contextlib.contextmanager
     def planning(self):
-        """Around a PlanAction's planning: the writer thread waits until it ends."""
+        """Around a PlanAction (its planning and reply): the writer thread waits until it ends."""
         with self._plans_lock:
             self._plans += 1
             self._idle.clear()
@@ -160,8 +169,14 @@ class Recorder:
     def _gate(self) -> None:
         self._idle.wait()
 
-    def _submit(self, fn: Callable, *args) -> None:
-        self._q.put((fn, args))
+    def _submit(self, fn: Callable, *args, nbytes: int = 0) -> None:
+        """Queue a job; waits while the queue is full or its copies exceed ``max_pending_bytes``."""
+        if nbytes:
+            with self._room:
+                while self._pending_bytes and self._pending_bytes + nbytes > self.max_pending_bytes:
+                    self._room.wait()
+                self._pending_bytes += nbytes
+        self._q.put((fn, args, nbytes))
 
     def flush(self) -> None:
         """Wait until every job queued so far is written."""
@@ -242,7 +257,8 @@ class Recorder:
         if occ.version != alog.occupancy_version:
             alog.occupancy_version = occ.version
             occupied = occ.occupied.copy()
-        self._submit(alog.write_region, alog.step, time.time(), region, camera, occupied, occ.version, cloud)
+        self._submit(alog.write_region, alog.step, time.time(), region, camera, occupied, occ.version, cloud,
+                     nbytes=(0 if occupied is None else occupied.nbytes) + (0 if cloud is None else cloud.nbytes))
 
     @_safe
     def observation(self, entry, pose7, detections, objects_found, planned) -> None:
@@ -267,7 +283,7 @@ class Recorder:
         if isinstance(planned, PlannedFind):
             find = (list(planned.object_ids), [i for i in planned.object_ids if i in set(objects_found)])
         self._submit(alog.write_observation, alog.step, time.time(), np.array(pose7, dtype=np.float64),
-                     list(detections), beliefs, newly, find)
+                     list(detections), beliefs, newly, find, nbytes=sum(v.nbytes for v in beliefs.values()))
 
     @_safe
     def plan(self, entry, planned, rpc_s: float) -> None:

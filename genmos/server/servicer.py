@@ -75,7 +75,8 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
     ``listen_poll_s`` bounds how long a ListenServer stream waits before it
     re-checks that its client is still there, so no worker thread is pinned.
     ``recorder`` (``genmos.record``) is called after each successful region update,
-    observation and plan, under the agent's lock; the default records nothing.
+    observation and plan, under the agent's lock (a PlanAction runs inside its
+    ``planning()`` context); the default records nothing.
     """
 
     def __init__(self, registry: AgentRegistry | None = None, listen_poll_s: float = 0.5, recorder=None):
@@ -191,12 +192,11 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
 
     def PlanAction(self, request, context):
         entry = self.registry.get(request.robot_id)
-        with entry.lock:
+        with entry.lock, self.recorder.planning():  # the recorder's writer waits while a PlanAction runs
             self._alive(entry)
             agent = entry.require_can_plan()
             t0 = time.perf_counter()
-            with self.recorder.planning():
-                planned = agent.plan(cancel=lambda: entry.deleted or not context.is_active())
+            planned = agent.plan(cancel=lambda: entry.deleted or not context.is_active())
             elapsed = time.perf_counter() - t0
             self._alive(entry)
             if not context.is_active():

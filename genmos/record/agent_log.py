@@ -148,7 +148,8 @@ class AgentLog:
         self.rec.set_time("wall_time", timestamp=float(wall_s))
 
     # --- writers (writer thread) -------------------------------------------------------
-    def write_region(self, step, wall_s, region, camera, occupied, occupancy_version, cloud) -> None:
+    def write_region(self, step, wall_s, region, camera, occupied, cloud) -> None:
+        """``region`` and ``camera`` only for a new agent; ``occupied`` (S, S, S) bool when it changed."""
         import rerun as rr
 
         rec = self.rec
@@ -219,7 +220,8 @@ class AgentLog:
             h = 0.5 * region.res
             self.gate()
             rec.log(f"world/belief/{oid}",
-                    rr.Boxes3D(centers=centers, half_sizes=[(h, h, h)], colors=prob_colors(probs), fill_mode="solid"),
+                    rr.Boxes3D(centers=centers, half_sizes=[(h, h, h)], colors=prob_colors(probs), fill_mode="solid",
+                               quaternions=[rr.Quaternion(xyzw=region.rotation)]),
                     rr.AnyValues(prob=probs))
             self.gate()
             rec.log(f"belief/{oid}/top_mass", rr.Scalars(float(probs.sum())))

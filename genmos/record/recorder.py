@@ -257,7 +257,7 @@ class Recorder:
         if occ.version != alog.occupancy_version:
             alog.occupancy_version = occ.version
             occupied = occ.occupied.copy()
-        self._submit(alog.write_region, alog.step, time.time(), region, camera, occupied, occ.version, cloud,
+        self._submit(alog.write_region, alog.step, time.time(), region, camera, occupied, cloud,
                      nbytes=(0 if occupied is None else occupied.nbytes) + (0 if cloud is None else cloud.nbytes))
 
     @_safe

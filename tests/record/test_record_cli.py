@@ -54,3 +54,22 @@ def test_bad_inputs_give_a_message_not_a_traceback(tmp_path, capsys):
     assert main(["demo", "--record", str(tmp_path), "--server", "127.0.0.1:1"]) == 2
     assert "--record needs the in-process server" in capsys.readouterr().err
     assert not list(tmp_path.glob("*.rrd"))
+
+
+def test_serve_view_without_a_display_streams_to_the_default_port_and_says_so(monkeypatch, caplog):
+    import argparse
+
+    from genmos.record.recorder import DEFAULT_VIEW_URL
+    from genmos.server.main import _view_url, add_arguments
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr("sys.platform", "linux")
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    assert _view_url(parser.parse_args([])) is None
+    with caplog.at_level("WARNING", logger="genmos.server"):
+        assert _view_url(parser.parse_args(["--view"])) == DEFAULT_VIEW_URL
+    assert "no display" in caplog.text and "rerun --serve-web" in caplog.text
+    url = "rerun+http://10.0.0.5:9876/proxy"
+    assert _view_url(parser.parse_args(["--view", "--view-url", url])) == url

@@ -87,3 +87,16 @@ def test_serve_records_to_a_file_and_streams_to_a_viewer(tmp_path):
         assert len(rows["world/belief/cup"]) == 3
     assert sorted(e for e in on_disk if not e.startswith("__")) == sorted(e for e in streamed if not e.startswith("__"))
     assert not any(e.startswith("truth/") for e in on_disk)  # a real robot's search has no ground truth
+
+
+def test_recording_off_does_not_load_rerun():
+    """The server without --record/--view never imports rerun: its recorder is the no-op object."""
+    code = ("import sys\n"
+            "from genmos.server.app import ServerSettings, create_server\n"
+            "from genmos.record.recorder import NULL_RECORDER\n"
+            "server, _ = create_server(ServerSettings(port=0), ready=False)\n"
+            "assert server.recorder is NULL_RECORDER\n"
+            "server.stop(0)\n"
+            "assert 'rerun' not in sys.modules, 'rerun was imported'\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 0, done.stderr

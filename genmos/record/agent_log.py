@@ -30,12 +30,15 @@ handled the call). Entity paths (world frame, metres, z up):
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+_log = logging.getLogger("genmos.record")
 
 # probability -> colour: a perceptually ordered ramp (dark blue -> teal -> yellow)
 _RAMP = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=np.float64)
@@ -138,10 +141,17 @@ class AgentLog:
         self.rec = rec
 
     def close(self) -> None:
-        if self.rec is not None:
-            self.rec.flush()
-            self.rec.disconnect()
-            self.rec = None
+        """Flush and close the sinks. A viewer that cannot be reached (``view_url``) makes the
+        flush fail after a few seconds; the file is still completed, and the failure logged."""
+        if self.rec is None:
+            return
+        rec, self.rec = self.rec, None
+        try:
+            rec.flush(timeout_sec=2.0)  # disconnect() still writes out whatever is left
+        except Exception as e:  # noqa: BLE001 - e.g. the gRPC sink never connected
+            _log.warning("recording of %s: flush failed (%s); the file is still written", self.robot_id, e)
+        finally:
+            rec.disconnect()
 
     def _at(self, step: int, wall_s: float) -> None:
         self.rec.set_time("step", sequence=int(step))

@@ -100,3 +100,28 @@ def test_recording_off_does_not_load_rerun():
             "assert 'rerun' not in sys.modules, 'rerun was imported'\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
     assert done.returncode == 0, done.stderr
+
+
+def test_an_unreachable_viewer_does_not_lose_the_file(tmp_path):
+    """--view-url pointing nowhere: the search and its file are complete anyway."""
+    import numpy as np
+
+    from genmos.server.app import ServerSettings, create_server
+
+    server, port = create_server(ServerSettings(port=0, record_dir=str(tmp_path),
+                                                view_url=f"rerun+http://127.0.0.1:{_free_port()}/proxy"))
+    try:
+        with GenMOSClient(f"127.0.0.1:{port}", timeout=60.0) as c:
+            cloud = (np.random.default_rng(0).uniform(-1.6, 1.6, (2000, 3)) * [1, 1, 0.01]).astype(np.float32)
+            start = Pose((-1.2, -1.2, 1.0))
+            c.create_agent("nowhere", CONFIG)
+            c.update_search_region("nowhere", cloud, start)
+            c.process_observation("nowhere", start)
+            c.delete_agent("nowhere")
+        server.recorder.flush()
+        assert server.recorder.errors == 0
+    finally:
+        server.stop(0)
+    rows = read_rows(tmp_path / "nowhere.rrd")
+    assert [r["step"] for r in rows["world/camera"] if r.get("Transform3D:translation")] == [0]
+    assert len(rows["world/belief/cup"]) == 1

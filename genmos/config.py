@@ -9,44 +9,78 @@ Parameters"). Load with :func:`load_agent_config` (YAML text or a dict).
 
 from __future__ import annotations
 
+import math
+import re
 from typing import Annotated, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    Strict,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from genmos.errors import InvalidConfigError
+from genmos.ids import check_id, one_line, shown
 
-Vec3 = tuple[float, float, float]
-Quat = tuple[float, float, float, float]
+# Strict scalars: a YAML string is never a number, a bool never an int (ints are valid floats).
+Float = Annotated[float, Strict()]
+Int = Annotated[int, Strict()]
+Bool = Annotated[bool, Strict()]
+Vec3 = tuple[Float, Float, Float]
+Quat = tuple[Float, Float, Float, Float]
+
+COORD_MAX = 1.0e4  # |world coordinate| of any configured point, m
+LENGTH_MAX = 1.0e3  # any configured length (region, box, object size, ranges), m
+WEIGHT_MAX = 1.0e6  # prior weights
+REWARD_MAX = 1.0e6  # |reward| and costs
+LIKELIHOOD_MAX = 1.0e9  # detector alpha / beta
+QUAT_TOLERANCE = 1e-3  # |norm - 1| allowed for a configured rotation
+MAX_YAML_NODES = 100_000  # YAML nodes after alias expansion
 
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # NaN/inf name their key
 
 
-def _positive_vec3(v: Vec3, name: str) -> Vec3:
-    if any(not (x > 0) for x in v):
-        raise ValueError(f"{name} entries must all be > 0, got {list(v)}")
+def _positive_vec3(v: Vec3, name: str, hi: float = LENGTH_MAX) -> Vec3:
+    if any(not (0 < x <= hi) for x in v):
+        raise ValueError(f"{name} entries must all be in (0, {hi:g}], got {list(v)}")
     return v
+
+
+def _point(v: Vec3 | None, name: str) -> Vec3 | None:
+    if v is not None and any(abs(x) > COORD_MAX for x in v):
+        raise ValueError(f"{name} entries must be within +-{COORD_MAX:g} m, got {list(v)}")
+    return v
+
+
+def _axis_cells(S: int, res: float, half: float) -> list[bool]:
+    """Which cells along one grid axis have their center inside [-half, half) (region.region_mask, per axis)."""
+    return [-half <= (i + 0.5 - S / 2.0) * res < half for i in range(S)]
 
 
 class SearchRegionConfig(_Strict):
     """The search region box and its octree (thesis: octree_size, res, region_size, center)."""
 
-    octree_size: int = Field(32, description="octree cells per side (power of two, 2..128)")
-    res: float = Field(0.1, gt=0, le=10.0, description="edge length of one ground cell, m")
+    octree_size: Int = Field(32, description="octree cells per side (power of two, 2..128)")
+    res: Float = Field(0.1, ge=0.001, le=10.0, description="edge length of one ground cell, m")
     region_size: Vec3 = Field((3.2, 3.2, 2.4), description="search region box (w, l, h), m")
     center: Vec3 | None = Field(
         None, description="region center, world m; null = the camera position at the first UpdateSearchRegion"
     )
     rotation: Quat = Field((0.0, 0.0, 0.0, 1.0), description="region box orientation, quaternion (x, y, z, w)")
-    prior_from_occupancy: bool = Field(
+    prior_from_occupancy: Bool = Field(
         True, description="objects without an explicit prior get the occupancy-based prior"
     )
-    occupancy_fill_height: bool = Field(
+    occupancy_fill_height: Bool = Field(
         False, description="count the space below obstacles as occupied (search space under tables)"
     )
-    inflation: float = Field(0.1, ge=0, le=5.0, description="obstacle inflation radius for view positions, m")
+    inflation: Float = Field(0.1, ge=0, le=5.0, description="obstacle inflation radius for view positions, m")
 
     @field_validator("octree_size")
     @classmethod
@@ -60,6 +94,47 @@ class SearchRegionConfig(_Strict):
     def _region_positive(cls, v: Vec3) -> Vec3:
         return _positive_vec3(v, "region_size")
 
+    @field_validator("center")
+    @classmethod
+    def _center_bounded(cls, v: Vec3 | None) -> Vec3 | None:
+        return _point(v, "center")
+
+    @field_validator("rotation")
+    @classmethod
+    def _unit_rotation(cls, v: Quat) -> Quat:
+        norm = math.sqrt(sum(x * x for x in v))
+        if abs(norm - 1.0) > QUAT_TOLERANCE:
+            raise ValueError(f"rotation must be a unit quaternion (x, y, z, w), got norm {norm:.6g}")
+        return v
+
+    @model_validator(mode="after")
+    def _has_cells(self) -> SearchRegionConfig:
+        for axis, size in zip("xyz", self.region_size):
+            if not any(_axis_cells(self.octree_size, self.res, size / 2.0)):
+                raise ValueError(
+                    f"the region holds no ground cell: region_size {axis} = {size:g} m is below one "
+                    f"cell ({self.res:g} m) around the octree center"
+                )
+        return self
+
+    def contains(self, point: Vec3) -> bool:
+        """True when ``point`` (world m) lies in a ground cell of the search space (needs ``center``)."""
+        S, res = self.octree_size, self.res
+        x, y, z, w = (c / math.sqrt(sum(q * q for q in self.rotation)) for c in self.rotation)
+        d = [p - c for p, c in zip(point, self.center)]
+        # region-frame offset: R^T d, R the rotation matrix of (x, y, z, w)
+        R = (
+            (1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
+            (2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
+            (2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)),
+        )
+        for a in range(3):
+            local = sum(R[r][a] * d[r] for r in range(3))
+            k = math.floor(local / res + S / 2.0)
+            if not (0 <= k < S and _axis_cells(S, res, self.region_size[a] / 2.0)[k]):
+                return False
+        return True
+
 
 class UniformPrior(_Strict):
     type: Literal["uniform"] = "uniform"
@@ -67,19 +142,28 @@ class UniformPrior(_Strict):
 
 class OccupancyPrior(_Strict):
     type: Literal["occupancy"] = "occupancy"
-    level: int = Field(2, ge=0, le=7, description="octree level whose occupied nodes get extra mass (thesis: 2)")
-    weight: float = Field(100.0, gt=0, description="value factor of an occupied node: weight x (2^level)^3")
+    level: Int = Field(2, ge=0, le=7, description="octree level whose occupied nodes get extra mass (thesis: 2)")
+    weight: Float = Field(
+        100.0, gt=0, le=WEIGHT_MAX, description="value factor of an occupied node: weight x (2^level)^3"
+    )
 
 
 class PriorBox(_Strict):
     center: Vec3 = Field(description="box center, world m")
     size: Vec3 = Field(description="box edge lengths, m")
-    weight: float = Field(1.0, gt=0, description="relative weight of each ground cell inside the box")
+    weight: Float = Field(
+        1.0, gt=0, le=WEIGHT_MAX, description="relative weight of each ground cell inside the box"
+    )
 
     @field_validator("size")
     @classmethod
     def _size_positive(cls, v: Vec3) -> Vec3:
-        return _positive_vec3(v, "size")
+        return _positive_vec3(v, "size", hi=2 * COORD_MAX)
+
+    @field_validator("center")
+    @classmethod
+    def _center_bounded(cls, v: Vec3) -> Vec3:
+        return _point(v, "center")
 
 
 class BoxesPrior(_Strict):
@@ -91,6 +175,11 @@ class GroundtruthPrior(_Strict):
     type: Literal["groundtruth"] = "groundtruth"
     position: Vec3 = Field(description="true object position, world m (benchmarks only)")
 
+    @field_validator("position")
+    @classmethod
+    def _position_bounded(cls, v: Vec3) -> Vec3:
+        return _point(v, "position")
+
 
 Prior = Annotated[
     UniformPrior | OccupancyPrior | BoxesPrior | GroundtruthPrior, Field(discriminator="type")
@@ -100,11 +189,24 @@ Prior = Annotated[
 class ObjectConfig(_Strict):
     """One target object."""
 
-    id: str = Field(min_length=1, description="object id, also the detection label")
-    size: float | Vec3 = Field(0.1, description="object size: cube edge or (x, y, z), m")
+    id: Annotated[str, Strict()] = Field(description="object id, also the detection label (the id rule)")
+    size: Float | Vec3 = Field(0.1, description="object size: cube edge or (x, y, z), m, each in (0, 1000]")
     prior: Prior | None = Field(
         None, description="prior over the location; null = occupancy if prior_from_occupancy else uniform"
     )
+
+    @field_validator("id")
+    @classmethod
+    def _id_rule(cls, v: str) -> str:
+        try:
+            return check_id(v, "object id")
+        except ValueError as e:
+            raise ValueError(str(e)) from None
+
+    @field_validator("size")
+    @classmethod
+    def _size_positive(cls, v):
+        return _positive_vec3((v,) * 3 if isinstance(v, float) else v, "size") and v
 
 
 class DetectorConfig(_Strict):
@@ -115,15 +217,19 @@ class DetectorConfig(_Strict):
     (likelihood ratios against "object not there").
     """
 
-    fov_deg: float = Field(60.0, gt=0, lt=180, description="horizontal field of view, degrees")
-    aspect: float = Field(1.0, gt=0, le=10, description="width / height of the image")
-    near: float = Field(0.2, ge=0, description="near plane distance, m")
-    far: float = Field(2.0, gt=0, description="far plane distance, m")
-    alpha: float | None = Field(None, ge=0, description="Pr(label i | object in voxel, visible), unnormalized")
-    beta: float | None = Field(None, ge=0, description="Pr(free | object in voxel, visible), unnormalized")
-    true_positive: float | None = Field(None, ge=0, le=1, description="detection rate of a visible target")
-    false_positive: float | None = Field(None, ge=0, lt=1, description="rate of spurious detections")
-    occlusion: bool = Field(
+    fov_deg: Float = Field(60.0, gt=0, lt=180, description="horizontal field of view, degrees")
+    aspect: Float = Field(1.0, ge=0.1, le=10, description="width / height of the image")
+    near: Float = Field(0.2, ge=0, le=LENGTH_MAX, description="near plane distance, m")
+    far: Float = Field(2.0, gt=0, le=LENGTH_MAX, description="far plane distance, m")
+    alpha: Float | None = Field(
+        None, ge=0, le=LIKELIHOOD_MAX, description="Pr(label i | object in voxel, visible), unnormalized"
+    )
+    beta: Float | None = Field(
+        None, ge=0, le=LIKELIHOOD_MAX, description="Pr(free | object in voxel, visible), unnormalized"
+    )
+    true_positive: Float | None = Field(None, ge=0, le=1, description="detection rate of a visible target")
+    false_positive: Float | None = Field(None, ge=0, lt=1, description="rate of spurious detections")
+    occlusion: Bool = Field(
         True, description="occupied voxels block the view; false = all of the frustum is seen (thesis sim setting)"
     )
 
@@ -149,13 +255,13 @@ class DetectorConfig(_Strict):
 class ViewGraphConfig(_Strict):
     """Belief-based view position graph (thesis: num_nodes, sep)."""
 
-    num_nodes: int = Field(10, ge=1, le=200, description="view positions kept, besides the robot's own")
-    sep: float = Field(0.4, ge=0, description="minimum separation between nodes, m")
-    min_degree: int = Field(2, ge=1, description="minimum edges per node (when enough nodes exist)")
-    max_degree: int = Field(4, ge=1, description="maximum edges per node")
-    num_candidates: int = Field(400, ge=1, le=100000, description="candidate positions sampled per graph")
-    score_level: int = Field(2, ge=0, le=7, description="belief level queried to score a node")
-    resample_threshold: float = Field(
+    num_nodes: Int = Field(10, ge=1, le=200, description="view positions kept, besides the robot's own")
+    sep: Float = Field(0.4, ge=0, le=LENGTH_MAX, description="minimum separation between nodes, m")
+    min_degree: Int = Field(2, ge=1, le=200, description="minimum edges per node (when enough nodes exist)")
+    max_degree: Int = Field(4, ge=1, le=200, description="maximum edges per node")
+    num_candidates: Int = Field(400, ge=1, le=100000, description="candidate positions sampled per graph")
+    score_level: Int = Field(2, ge=0, le=7, description="belief level queried to score a node")
+    resample_threshold: Float = Field(
         0.4, ge=0, le=1, description="resample when the belief mass covered by the nodes falls below this"
     )
     reach_min: Vec3 | None = Field(None, description="reachable box min corner for the camera, world m")
@@ -165,6 +271,8 @@ class ViewGraphConfig(_Strict):
     def _check(self) -> ViewGraphConfig:
         if self.min_degree > self.max_degree:
             raise ValueError(f"min_degree ({self.min_degree}) > max_degree ({self.max_degree})")
+        _point(self.reach_min, "reach_min")
+        _point(self.reach_max, "reach_max")
         if (self.reach_min is None) != (self.reach_max is None):
             raise ValueError("give both reach_min and reach_max, or neither")
         if self.reach_min is not None and any(a >= b for a, b in zip(self.reach_min, self.reach_max)):
@@ -175,24 +283,29 @@ class ViewGraphConfig(_Strict):
 class RewardConfig(_Strict):
     """Rewards of the 3D-MOS POMDP."""
 
-    r_find_correct: float = Field(100.0, gt=0, description="reward per newly found object on Find")
-    r_find_wrong: float = Field(-100.0, lt=0, description="reward of a Find that finds nothing")
-    step_cost: float = Field(1.0, ge=0, description="fixed cost of any action")
-    cost_per_m: float = Field(1.0, ge=0, description="Move cost per meter travelled")
-    cost_per_rad: float = Field(0.5, ge=0, description="Move cost per radian turned")
+    r_find_correct: Float = Field(100.0, gt=0, le=REWARD_MAX, description="reward per newly found object on Find")
+    r_find_wrong: Float = Field(-100.0, ge=-REWARD_MAX, lt=0, description="reward of a Find that finds nothing")
+    step_cost: Float = Field(1.0, ge=0, le=REWARD_MAX, description="fixed cost of any action")
+    cost_per_m: Float = Field(1.0, ge=0, le=REWARD_MAX, description="Move cost per meter travelled")
+    cost_per_rad: Float = Field(0.5, ge=0, le=REWARD_MAX, description="Move cost per radian turned")
 
 
 class PlannerConfig(_Strict):
     """Planner type and hyper-parameters (CreatePlanner may override them)."""
 
     type: Literal["pouct", "greedy", "random"] = Field("pouct", description="planner name in the registry")
-    planning_time: float = Field(0.5, gt=0, le=600, description="time budget per PlanAction, s")
-    num_sims: int = Field(0, ge=0, description="simulations per PlanAction; > 0 overrides planning_time")
-    max_depth: int = Field(10, ge=1, le=200, description="POUCT search depth")
-    discount: float = Field(0.95, gt=0, le=1, description="discount factor")
-    exploration_const: float = Field(100.0, ge=0, description="UCB1 exploration constant")
+    planning_time: Float = Field(
+        0.5, gt=0, le=600, description="time budget per PlanAction, s (the server may set a lower ceiling)"
+    )
+    num_sims: Int = Field(
+        0, ge=0, le=10_000_000,
+        description="simulations per PlanAction; > 0 overrides planning_time (the server may set a lower ceiling)",
+    )
+    max_depth: Int = Field(10, ge=1, le=200, description="POUCT search depth")
+    discount: Float = Field(0.95, gt=0, le=1, description="discount factor")
+    exploration_const: Float = Field(100.0, ge=0, le=REWARD_MAX, description="UCB1 exploration constant")
     rollout_policy: Literal["heuristic", "random"] = Field("heuristic", description="POUCT rollout policy")
-    find_facing_tol_deg: float | None = Field(
+    find_facing_tol_deg: Float | None = Field(
         None, gt=0, le=180, description="Find also requires the target within this angle of the view axis"
     )
 
@@ -208,7 +321,7 @@ class AgentConfig(_Strict):
     view_graph: ViewGraphConfig = Field(default_factory=ViewGraphConfig)
     reward: RewardConfig = Field(default_factory=RewardConfig)
     planner: PlannerConfig = Field(default_factory=PlannerConfig)
-    seed: int = Field(0, ge=0, description="seed of the agent's numpy Generator")
+    seed: Int = Field(0, ge=0, le=2**63 - 1, description="seed of the agent's numpy Generator")
 
     @model_validator(mode="after")
     def _check(self) -> AgentConfig:
@@ -217,8 +330,30 @@ class AgentConfig(_Strict):
             raise ValueError(f"object ids must be unique, got {ids}")
         unknown = sorted(set(self.detectors) - set(ids))
         if unknown:
-            raise ValueError(f"detectors name unknown object ids {unknown}")
+            raise ValueError(f"detectors name unknown object ids {shown(unknown)}")
+        self.check_priors()
         return self
+
+    def check_priors(self) -> None:
+        """Groundtruth priors must lie in the search space (checked once the region center is known)."""
+        region = self.search_region
+        if region.center is None:
+            return
+        for o in self.objects:
+            if isinstance(o.prior, GroundtruthPrior) and not region.contains(o.prior.position):
+                raise ValueError(
+                    f"object {o.id}: groundtruth prior position {list(o.prior.position)} is outside the "
+                    "search region"
+                )
+
+    def with_center(self, center: Vec3) -> AgentConfig:
+        """This config with ``search_region.center`` set (validated again: bounds, priors)."""
+        data = self.model_dump()
+        data["search_region"]["center"] = tuple(float(c) for c in center)
+        try:
+            return AgentConfig.model_validate(data)
+        except ValidationError as e:
+            raise InvalidConfigError(_format_error(e)) from None
 
     def detector(self, object_id: str) -> DetectorConfig:
         """The detector of ``object_id`` (defaults when not configured)."""
@@ -232,12 +367,18 @@ def _format_error(err: ValidationError) -> str:
         msg = e["msg"]
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
-        parts.append(f"{key}: {msg}")
+        elif e["type"].endswith("_type"):  # strict types: say what was given
+            msg += f" (got {shown(e.get('input'), 40)}, a {type(e.get('input')).__name__})"
+        parts.append(f"{shown(key)[1:-1]}: {msg}")
+        if len(parts) == 10:
+            parts.append(f"... {len(err.errors()) - 10} more")
+            break
     return "invalid agent config: " + "; ".join(parts)
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
-    """SafeLoader that rejects a mapping key given twice (PyYAML keeps the last silently)."""
+    """SafeLoader that rejects a mapping key given twice (PyYAML keeps the last silently) and reads
+    YAML 1.2 floats such as ``1e-3`` as numbers (YAML 1.1 makes them strings)."""
 
     def construct_mapping(self, node, deep=False):
         seen = set()
@@ -252,20 +393,52 @@ class _UniqueKeyLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
-def load_agent_config(source: str | dict) -> AgentConfig:
+_UniqueKeyLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def _num_nodes(data, memo: dict) -> int:
+    """Nodes of ``data`` with YAML aliases expanded (shared subtrees counted once per use)."""
+    if not isinstance(data, (dict, list)):
+        return 1
+    key = id(data)
+    if key not in memo:
+        memo[key] = 0  # a recursive alias counts as a leaf
+        items = data.values() if isinstance(data, dict) else data
+        memo[key] = 1 + len(data) + sum(_num_nodes(v, memo) for v in items)
+    return memo[key]
+
+
+def load_agent_config(source: str | dict, max_objects: int | None = None) -> AgentConfig:
     """Parse and validate an agent config from YAML text or a dict.
 
-    Raises InvalidConfigError with a message naming every bad key.
+    ``max_objects``: refuse (``ResourceLimitError``) a config with more objects,
+    before validating them. Raises InvalidConfigError with a message naming the bad keys
+    (at most 10), including a YAML that expands to more than MAX_YAML_NODES nodes.
     """
     if isinstance(source, str):
         try:
             data = yaml.load(source, Loader=_UniqueKeyLoader)  # a SafeLoader
-        except yaml.YAMLError as e:
-            raise InvalidConfigError(f"agent config is not valid YAML: {e}") from None
+        except (yaml.YAMLError, RecursionError) as e:
+            raise InvalidConfigError(f"agent config is not valid YAML: {one_line(str(e), 300)}") from None
     else:
         data = source
     if not isinstance(data, dict):
         raise InvalidConfigError("agent config must be a YAML mapping at the top level")
+    try:
+        nodes = _num_nodes(data, {})
+    except RecursionError:
+        nodes = MAX_YAML_NODES + 1
+    if nodes > MAX_YAML_NODES:
+        raise InvalidConfigError(f"agent config expands to more than {MAX_YAML_NODES} YAML nodes")
+    objects = data.get("objects")
+    if max_objects is not None and isinstance(objects, list) and len(objects) > max_objects:
+        from genmos.errors import ResourceLimitError
+
+        raise ResourceLimitError(f"agent config has {len(objects)} objects; the limit is {max_objects}")
     try:
         return AgentConfig.model_validate(data)
     except ValidationError as e:

@@ -3,18 +3,30 @@
 World frame everywhere (meters, z up, quaternions x, y, z, w). Every call has
 a deadline (``timeout`` s by default, ``plan_timeout`` for PlanAction) and
 raises :mod:`genmos.client.errors` exceptions (retryable vs persistent).
+Calls that are safe to repeat (the two queries, and UpdateSearchRegion /
+ProcessObservation, which carry a fresh ``request_id`` the server deduplicates)
+are retried on UNAVAILABLE / DEADLINE_EXCEEDED up to ``retries`` times.
+
+Security: TLS with ``tls_ca`` (and a client certificate ``tls_cert`` /
+``tls_key`` for mutual TLS); a bearer token read from the file ``token_file``,
+else from the file named by ``$GENMOS_TOKEN_FILE``, else from ``$GENMOS_TOKEN``
+(never from a command line). ``$GENMOS_TLS_CA``, ``$GENMOS_TLS_CERT`` and
+``$GENMOS_TLS_KEY`` are the defaults of the TLS paths.
 This module imports only grpc, numpy, ``genmos.proto`` and ``genmos.client``.
 """
 
 from __future__ import annotations
 
+import os
+import time
+import uuid
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
 import grpc
 import numpy as np
 
-from genmos.client.errors import GenMOSClientError, from_rpc_error
+from genmos.client.errors import GenMOSClientError, RetryableError, from_rpc_error
 from genmos.client.types import (
     Action,
     Detection,
@@ -36,6 +48,9 @@ from genmos.proto.v1 import (
 )
 
 DEFAULT_MAX_MESSAGE_BYTES = 64 * 1024 * 1024
+TOKEN_ENV = "GENMOS_TOKEN"
+TOKEN_FILE_ENV = "GENMOS_TOKEN_FILE"
+_RETRY_SAFE = frozenset({"GetObjectBeliefs", "GetRobotBelief", "UpdateSearchRegion", "ProcessObservation"})
 _F32 = np.dtype("<f4")
 _PLANNER_TYPES = {
     "pouct": agent_pb2.PLANNER_TYPE_POUCT,
@@ -157,11 +172,32 @@ class ServerEventStream:
         return False
 
 
+def _read(path, what: str) -> bytes:
+    try:
+        return Path(path).read_bytes()
+    except OSError as e:
+        raise ValueError(f"cannot read {what} {path}: {e.strerror}") from None
+
+
+def read_token(token_file: str | Path | None = None) -> str | None:
+    """The bearer token: ``token_file``, else the file ``$GENMOS_TOKEN_FILE``, else ``$GENMOS_TOKEN``."""
+    path = token_file or os.environ.get(TOKEN_FILE_ENV)
+    token = _read(path, "token file").decode().strip() if path else os.environ.get(TOKEN_ENV, "").strip()
+    if path and not token:
+        raise ValueError(f"token file {path} is empty")
+    return token or None
+
+
 class GenMOSClient:
     """A GenMOS client over one channel. ``address`` is "host:port".
 
     ``timeout``: default deadline of every call, s; ``plan_timeout``: of PlanAction.
     ``max_message_bytes``: receive limit (and send limit unless ``max_send_message_bytes``).
+    ``tls_ca``: PEM CA of the server certificate (enables TLS; ``tls=True`` alone uses the
+    system roots); ``tls_cert`` / ``tls_key``: client certificate for mutual TLS;
+    ``tls_server_name``: expected name in the server certificate when it differs from the host.
+    ``token_file``: see the module doc. ``retries``: extra attempts of retry-safe calls,
+    ``retry_backoff_s`` doubling between them. ``interceptors``: gRPC client interceptors.
     """
 
     def __init__(
@@ -171,26 +207,61 @@ class GenMOSClient:
         plan_timeout: float = 120.0,
         max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
         max_send_message_bytes: int | None = None,
+        tls_ca: str | Path | None = None,
+        tls_cert: str | Path | None = None,
+        tls_key: str | Path | None = None,
+        tls: bool | None = None,
+        tls_server_name: str | None = None,
+        token_file: str | Path | None = None,
+        retries: int = 2,
+        retry_backoff_s: float = 0.2,
+        interceptors: Sequence = (),
     ):
         self.address = address
         self.timeout = timeout
         self.plan_timeout = plan_timeout
+        self.retries = int(retries)
+        self.retry_backoff_s = float(retry_backoff_s)
         send = max_message_bytes if max_send_message_bytes is None else max_send_message_bytes
-        self._channel = grpc.insecure_channel(
-            address,
-            options=[
-                ("grpc.max_receive_message_length", int(max_message_bytes)),
-                ("grpc.max_send_message_length", int(send)),
-            ],
-        )
-        self._stub = genmos_service_pb2_grpc.GenMOSStub(self._channel)
+        options = [
+            ("grpc.max_receive_message_length", int(max_message_bytes)),
+            ("grpc.max_send_message_length", int(send)),
+        ]
+        tls_ca = tls_ca or os.environ.get("GENMOS_TLS_CA")
+        tls_cert = tls_cert or os.environ.get("GENMOS_TLS_CERT")
+        tls_key = tls_key or os.environ.get("GENMOS_TLS_KEY")
+        if (tls_cert is None) != (tls_key is None):
+            raise ValueError("give both tls_cert and tls_key (a client certificate), or neither")
+        use_tls = bool(tls_ca or tls_cert) if tls is None else tls
+        if use_tls:
+            if tls_server_name:
+                options.append(("grpc.ssl_target_name_override", tls_server_name))
+            creds = grpc.ssl_channel_credentials(
+                root_certificates=_read(tls_ca, "TLS CA") if tls_ca else None,
+                private_key=_read(tls_key, "TLS key") if tls_key else None,
+                certificate_chain=_read(tls_cert, "TLS certificate") if tls_cert else None,
+            )
+            self._channel = grpc.secure_channel(address, creds, options=options)
+        else:
+            self._channel = grpc.insecure_channel(address, options=options)
+        token = read_token(token_file)
+        self._metadata = (("authorization", f"Bearer {token}"),) if token else ()
+        channel = grpc.intercept_channel(self._channel, *interceptors) if interceptors else self._channel
+        self._stub = genmos_service_pb2_grpc.GenMOSStub(channel)
 
     # --- plumbing ------------------------------------------------------------------------
     def _call(self, method: str, request, timeout: float | None):
-        try:
-            return getattr(self._stub, method)(request, timeout=self.timeout if timeout is None else timeout)
-        except grpc.RpcError as e:
-            raise from_rpc_error(e, method) from None
+        deadline = self.timeout if timeout is None else timeout
+        attempts = 1 + (self.retries if method in _RETRY_SAFE else 0)
+        for attempt in range(attempts):
+            try:
+                return getattr(self._stub, method)(request, timeout=deadline, metadata=self._metadata)
+            except grpc.RpcError as e:
+                err = from_rpc_error(e, method)
+                if not isinstance(err, RetryableError) or attempt + 1 == attempts:
+                    raise err from None
+            time.sleep(self.retry_backoff_s * 2**attempt)
+        raise AssertionError("unreachable")
 
     def wait_ready(self, timeout: float = 10.0) -> None:
         """Block until the channel connects (raises UnavailableError after ``timeout`` s)."""
@@ -229,9 +300,14 @@ class GenMOSClient:
         camera_pose: Pose | Sequence[float] | None = None,
         region_center: Sequence[float] | None = None,
         timeout: float | None = None,
+        request_id: str | None = None,
     ) -> RegionUpdate:
-        """UpdateSearchRegion with an (N, 3) world cloud; ``camera_pose`` is required the first time."""
-        req = agent_pb2.UpdateSearchRegionRequest(robot_id=robot_id, cloud=cloud_pb(cloud))
+        """UpdateSearchRegion with an (N, 3) world cloud; ``camera_pose`` is required the first time.
+
+        ``request_id`` (default: a fresh one) makes retries safe: the server applies it once."""
+        req = agent_pb2.UpdateSearchRegionRequest(
+            robot_id=robot_id, cloud=cloud_pb(cloud), request_id=request_id or uuid.uuid4().hex
+        )
         if camera_pose is not None:
             req.camera_pose.CopyFrom(_pose_pb(camera_pose))
         if region_center is not None:
@@ -250,10 +326,14 @@ class GenMOSClient:
         status: str = "finished",
         return_fov_voxels: bool = False,
         timeout: float | None = None,
+        request_id: str | None = None,
     ) -> ObservationResult:
-        """ProcessObservation; with ``action_id`` it reports that action ``status`` ("finished" | "aborted")."""
+        """ProcessObservation; with ``action_id`` it reports that action ``status`` ("finished" | "aborted").
+
+        ``request_id`` (default: a fresh one) makes retries safe: the server applies it once."""
         req = observation_pb2.ProcessObservationRequest(
             robot_id=robot_id,
+            request_id=request_id or uuid.uuid4().hex,
             camera_pose=_pose_pb(camera_pose),
             detections=[_detection_pb(d) for d in detections],
             objects_found=list(objects_found),
@@ -316,7 +396,9 @@ class GenMOSClient:
 
         No deadline unless ``timeout`` is given (a stream is long-lived).
         """
-        call = self._stub.ListenServer(agent_pb2.ListenServerRequest(robot_id=robot_id), timeout=timeout)
+        call = self._stub.ListenServer(
+            agent_pb2.ListenServerRequest(robot_id=robot_id), timeout=timeout, metadata=self._metadata
+        )
         return ServerEventStream(call)
 
     def get_object_beliefs(

@@ -1,9 +1,10 @@
 """Client exception tree, one class per gRPC status code the server uses.
 
 ``GenMOSClientError`` <- ``RetryableError`` (UNAVAILABLE, DEADLINE_EXCEEDED:
-the same call may succeed later) and ``PersistentError`` (everything else:
-retrying the same request gives the same answer). Each carries ``code``
-(``grpc.StatusCode``), ``details`` and ``method``.
+the same call may succeed later; the SDK retries the calls that are safe to
+repeat) and ``PersistentError`` (everything else: retrying the same request
+gives the same answer, except RESOURCE_EXHAUSTED for a busy server, which says
+so). Each carries ``code`` (``grpc.StatusCode``), ``details`` and ``method``.
 """
 
 from __future__ import annotations
@@ -58,7 +59,16 @@ class FailedPreconditionError(PersistentError):
 
 
 class ResourceExhaustedError(PersistentError):
-    """RESOURCE_EXHAUSTED: a message over the size limit, or too many streams."""
+    """RESOURCE_EXHAUSTED: a server limit (message size, memory, agents, streams, concurrent calls);
+    the details name the value and the limit."""
+
+
+class UnauthenticatedError(PersistentError):
+    """UNAUTHENTICATED: no token, or a token the server does not know."""
+
+
+class PermissionDeniedError(PersistentError):
+    """PERMISSION_DENIED: the token may not act for this robot_id (or call Reset)."""
 
 
 class CancelledError(PersistentError):
@@ -78,6 +88,8 @@ _BY_CODE: dict[grpc.StatusCode, type[GenMOSClientError]] = {
     grpc.StatusCode.FAILED_PRECONDITION: FailedPreconditionError,
     grpc.StatusCode.RESOURCE_EXHAUSTED: ResourceExhaustedError,
     grpc.StatusCode.CANCELLED: CancelledError,
+    grpc.StatusCode.UNAUTHENTICATED: UnauthenticatedError,
+    grpc.StatusCode.PERMISSION_DENIED: PermissionDeniedError,
     grpc.StatusCode.INTERNAL: InternalError,
     grpc.StatusCode.UNKNOWN: InternalError,
 }

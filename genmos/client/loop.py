@@ -75,7 +75,9 @@ class SearchLoop:
     ``retry_failed_moves``: failed moves tolerated (reported aborted, then replanned)
     before the robot counts as failed. ``listen``: follow the agent's ListenServer stream
     and, when the server asks for it, send ``robot.region_cloud()`` again before the next
-    PlanAction. Live attributes while running:
+    PlanAction; a stream the server refuses (RESOURCE_EXHAUSTED, PERMISSION_DENIED ...) or
+    ends with an error raises that ``GenMOSClientError`` from ``run()`` (after the usual
+    clean-up), at once or before the next PlanAction. Live attributes while running:
     ``planning_time_s``, ``update_time_s``, ``steps``.
     """
 
@@ -107,6 +109,7 @@ class SearchLoop:
         self.retry_failed_moves = retry_failed_moves
         self.listen = listen
         self.region_requested = threading.Event()
+        self.listen_error: Exception | None = None
         self.region_updates = 0
         self.planning_time_s = 0.0
         self.update_time_s = 0.0
@@ -177,14 +180,16 @@ class SearchLoop:
     # --- server requests (ListenServer) ---------------------------------------------------
     def _start_listening(self):
         stream = self.client.listen_server(self.robot_id)
+        events = iter(stream)
+        next(events)  # the server's first STATUS event, or its refusal (raised here)
 
         def consume():
             try:
-                for ev in stream:
+                for ev in events:
                     if ev.type == "request_update_search_region":
                         self.region_requested.set()
-            except Exception as e:  # noqa: BLE001 - the stream is best effort; the loop goes on
-                log.debug("ListenServer for %s ended: %s", self.robot_id, e)
+            except Exception as e:  # noqa: BLE001 - handed to the loop, which raises it
+                self.listen_error = e
 
         thread = threading.Thread(target=consume, name=f"listen-{self.robot_id}", daemon=True)
         thread.start()
@@ -224,6 +229,8 @@ class SearchLoop:
                 if self.time_budget_s is not None and clock() >= self.time_budget_s:
                     reason = "time_budget"
                     break
+                if self.listen_error is not None:
+                    raise self.listen_error
                 if self.region_requested.is_set():
                     self.region_requested.clear()
                     self._send_region()

@@ -2,9 +2,13 @@
 
 The server hosts ``genmos.v1.GenMOS``, the standard ``grpc.health.v1``
 service (NOT_SERVING until :meth:`GenMOSServer.set_serving`, which
-:func:`create_server` calls after warming up unless ``ready=False``) and
-server reflection. The message size limit applies to both directions; a
-larger request is answered RESOURCE_EXHAUSTED by gRPC itself.
+:func:`create_server` calls after warming up unless ``ready=False``) and,
+when asked for or on loopback, server reflection. Transport: TLS with
+``tls_cert``/``tls_key`` (mutual TLS with ``tls_client_ca``), bearer tokens
+with ``auth_tokens`` (``genmos.server.auth``); binding a non-loopback address
+without both is refused unless ``insecure``. Interceptors, outermost first:
+errors/logging/id rule, auth, limits. The message size limit applies to both
+directions; a larger request is answered RESOURCE_EXHAUSTED by gRPC itself.
 """
 
 from __future__ import annotations
@@ -13,14 +17,23 @@ import logging
 import signal
 import threading
 from concurrent import futures
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import grpc
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha import reflection
 
+from genmos.errors import InvalidInputError
 from genmos.proto.v1 import genmos_service_pb2, genmos_service_pb2_grpc
+from genmos.server.auth import (
+    AuthInterceptor,
+    TokenTable,
+    exposure_problem,
+    is_loopback,
+    server_credentials,
+)
 from genmos.server.interceptors import RpcInterceptor
+from genmos.server.limits import LimitsInterceptor, ServerLimits
 from genmos.server.registry import AgentRegistry
 from genmos.server.servicer import GenMOSServicer
 
@@ -30,33 +43,58 @@ SERVICE_NAME = genmos_service_pb2.DESCRIPTOR.services_by_name["GenMOS"].full_nam
 DEFAULT_MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 
 
+class ServerConfigError(InvalidInputError):
+    """The server settings are unusable (bad value, or an unsafe exposure); the message says why."""
+
+
 @dataclass(frozen=True)
 class ServerSettings:
     """Server settings (``genmos serve`` flags)."""
 
-    host: str = "127.0.0.1"  # loopback by default; "0.0.0.0" to serve the network
+    host: str = "127.0.0.1"  # loopback by default
     port: int = 50051  # 0 = any free port (tests)
-    max_workers: int = 16  # RPC worker threads
-    max_listen_streams: int | None = None  # open ListenServer streams; default max_workers // 2, at most max_workers - 1
+    max_workers: int = 16  # threads for unary RPCs (ListenServer streams get limits.max_streams more)
     max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES  # send and receive limit
     listen_poll_s: float = 0.5  # bound on one ListenServer wait before re-checking the client
-    grace_s: float = 5.0  # graceful stop: in-flight RPCs get this long
+    grace_s: float = 5.0  # graceful stop: in-flight RPCs get this long, then UNAVAILABLE
+    tls_cert: str | None = None  # PEM server certificate (chain)
+    tls_key: str | None = None  # PEM private key of tls_cert
+    tls_client_ca: str | None = None  # PEM CA: clients must present a certificate it signed (mutual TLS)
+    auth_tokens: str | None = None  # token file (genmos.server.auth)
+    insecure: bool = False  # allow a non-loopback bind without TLS and tokens
+    reflection: bool = False  # serve reflection off loopback too (always on loopback)
+    limits: ServerLimits = field(default_factory=ServerLimits)
 
-    def listen_limit(self) -> int:
-        """Cap on open ListenServer streams: never every worker, so unary RPCs always get a thread."""
-        wanted = self.max_workers // 2 if self.max_listen_streams is None else self.max_listen_streams
-        return max(1, min(wanted, self.max_workers - 1))
+    def check(self) -> ServerLimits:
+        """Raise ServerConfigError for an unusable or unsafe setting; return the resolved limits."""
+        if not (isinstance(self.max_workers, int) and self.max_workers >= 2):
+            raise ServerConfigError(f"max_workers must be >= 2 (one for health and short calls), got {self.max_workers}")
+        if (self.tls_cert is None) != (self.tls_key is None):
+            raise ServerConfigError("give both --tls-cert and --tls-key, or neither")
+        if self.tls_client_ca is not None and self.tls_cert is None:
+            raise ServerConfigError("--tls-client-ca needs --tls-cert and --tls-key")
+        if not (self.grace_s >= 0 and self.listen_poll_s > 0 and self.max_message_bytes > 0):
+            raise ServerConfigError("grace_s must be >= 0, listen_poll_s and max_message_bytes > 0")
+        problem = exposure_problem(self.host, self.tls_cert is not None, self.auth_tokens is not None, self.insecure)
+        if problem:
+            raise ServerConfigError(problem)
+        try:
+            return self.limits.validated(self.max_workers)
+        except InvalidInputError as e:
+            raise ServerConfigError(str(e)) from None
 
 
 class GenMOSServer:
     """A started gRPC server with its servicer, registry and health servicer."""
 
-    def __init__(self, grpc_server: grpc.Server, servicer: GenMOSServicer, health_servicer, settings):
+    def __init__(self, grpc_server: grpc.Server, servicer: GenMOSServicer, health_servicer, settings, stopping):
         self.grpc_server = grpc_server
         self.servicer = servicer
         self.registry = servicer.registry
+        self.gate = self.registry.gate
         self.health = health_servicer
         self.settings = settings
+        self.stopping = stopping
 
     def set_serving(self, serving: bool = True) -> None:
         status = health_pb2.HealthCheckResponse.SERVING if serving else health_pb2.HealthCheckResponse.NOT_SERVING
@@ -64,10 +102,13 @@ class GenMOSServer:
             self.health.set(name, status)
 
     def stop(self, grace: float | None = None) -> None:
-        """Health NOT_SERVING, end ListenServer streams, then stop (in-flight RPCs get ``grace`` s)."""
+        """Health NOT_SERVING; new calls, running PlanActions and open streams end UNAVAILABLE; calls
+        already in the core get ``grace`` s to finish; then every agent is dropped."""
         self.health.enter_graceful_shutdown()
-        self.registry.reset()
+        self.stopping.set()
+        self.registry.wake_streams()
         self.grpc_server.stop(self.settings.grace_s if grace is None else grace).wait()
+        self.registry.reset()
 
     def wait_for_termination(self, timeout: float | None = None) -> bool:
         return self.grpc_server.wait_for_termination(timeout)
@@ -117,39 +158,57 @@ def warm_up() -> bool:
 def create_server(settings: ServerSettings | None = None, ready: bool = True) -> tuple[GenMOSServer, int]:
     """Build, bind and start the server; return it and the bound port.
 
+    Raises ServerConfigError (before binding) for unusable or unsafe settings.
     Health reports NOT_SERVING until the server is ready: after :func:`warm_up`
     succeeds when ``ready``; with ``ready=False`` the caller calls ``server.set_serving()``.
     """
     settings = settings or ServerSettings()
-    limit = int(settings.max_message_bytes)
+    limits = settings.check()
+    tokens = TokenTable.load(settings.auth_tokens) if settings.auth_tokens is not None else None
+    creds = (
+        server_credentials(settings.tls_cert, settings.tls_key, settings.tls_client_ca)
+        if settings.tls_cert is not None else None
+    )
+    stopping = threading.Event()
+    registry = AgentRegistry(limits)
+    interceptors = [RpcInterceptor(stopping)]
+    if tokens is not None:
+        interceptors.append(AuthInterceptor(tokens))
+    interceptors.append(LimitsInterceptor(registry.gate))
+    msg_limit = int(settings.max_message_bytes)
     server = grpc.server(
-        futures.ThreadPoolExecutor(max_workers=settings.max_workers, thread_name_prefix="genmos-rpc"),
-        interceptors=[RpcInterceptor()],
+        # unary calls get max_workers threads; each open stream (at most max_streams) one more
+        futures.ThreadPoolExecutor(max_workers=settings.max_workers + limits.max_streams, thread_name_prefix="genmos-rpc"),
+        interceptors=interceptors,
         options=[
-            ("grpc.max_receive_message_length", limit),
-            ("grpc.max_send_message_length", limit),
+            ("grpc.max_receive_message_length", msg_limit),
+            ("grpc.max_send_message_length", msg_limit),
             ("grpc.so_reuseport", 0),
         ],
     )
-    servicer = GenMOSServicer(
-        AgentRegistry(max_listen_streams=settings.listen_limit()), listen_poll_s=settings.listen_poll_s
-    )
+    servicer = GenMOSServicer(registry, listen_poll_s=settings.listen_poll_s, stopping=stopping)
     genmos_service_pb2_grpc.add_GenMOSServicer_to_server(servicer, server)
     health_servicer = health.HealthServicer(
         experimental_non_blocking=True,
         experimental_thread_pool=futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="genmos-health"),
     )
     health_pb2_grpc.add_HealthServicer_to_server(health_servicer, server)
-    reflection.enable_server_reflection((SERVICE_NAME, health.SERVICE_NAME, reflection.SERVICE_NAME), server)
-    port = server.add_insecure_port(f"{settings.host}:{settings.port}")
+    if settings.reflection or is_loopback(settings.host):
+        reflection.enable_server_reflection((SERVICE_NAME, health.SERVICE_NAME, reflection.SERVICE_NAME), server)
+    address = f"{settings.host}:{settings.port}"
+    port = server.add_secure_port(address, creds) if creds is not None else server.add_insecure_port(address)
     if port == 0:
         raise OSError(f"could not bind {settings.host}:{settings.port}")
-    wrapper = GenMOSServer(server, servicer, health_servicer, settings)
+    wrapper = GenMOSServer(server, servicer, health_servicer, settings, stopping)
     wrapper.set_serving(False)
     server.start()
     if ready and warm_up():
         wrapper.set_serving(True)
-    log.info("GenMOS server listening on %s:%d", settings.host, port)
+    log.info(
+        "GenMOS server listening on %s:%d (%s, %s, reflection %s)", settings.host, port,
+        "TLS" + (" + client certificates" if settings.tls_client_ca else "") if creds else "plaintext",
+        "tokens" if tokens else "no tokens", "on" if settings.reflection or is_loopback(settings.host) else "off",
+    )
     return wrapper, port
 
 

@@ -8,33 +8,32 @@ float64 ``[x, y, z, qx, qy, qz, qw]``; clouds become ``(N, 3)`` float32.
 
 from __future__ import annotations
 
-import re
-
 import numpy as np
 from google.protobuf.duration_pb2 import Duration
 from google.protobuf.timestamp_pb2 import Timestamp
 
 from genmos.errors import InvalidInputError, InvalidPointCloudError, InvalidPoseError
+from genmos.ids import check_id, shown
 from genmos.proto.v1 import action_pb2, agent_pb2, geometry_pb2, observation_pb2
 
 QUAT_TOLERANCE = 1e-3  # |norm - 1| allowed before a quaternion is rejected
-_ROBOT_ID = re.compile(r"^[A-Za-z0-9_.\-]{1,128}$")
+WIRE_COORD_MAX = 1.0e6  # |x|, |y|, |z| of any position or size on the wire, m
 _F32 = np.dtype("<f4")
 _I32 = np.dtype("<i4")
 
 
 def robot_id_from_proto(robot_id: str) -> str:
-    """Checked robot id (1..128 chars of [A-Za-z0-9_.-])."""
-    if not _ROBOT_ID.match(robot_id):
-        raise InvalidInputError(f"robot_id must be 1..128 chars of [A-Za-z0-9_.-], got {robot_id!r}")
-    return robot_id
+    """Checked robot id (the id rule of ``genmos.ids``)."""
+    return check_id(robot_id, "robot_id")
 
 
 def vec3_from_proto(v: geometry_pb2.Vec3, name: str) -> np.ndarray:
-    """(3,) float64; rejects NaN/inf."""
+    """(3,) float64; rejects NaN/inf and components beyond +-WIRE_COORD_MAX."""
     a = np.array([v.x, v.y, v.z], dtype=np.float64)
     if not np.all(np.isfinite(a)):
         raise InvalidInputError(f"{name} has a NaN or infinite component: {a.tolist()}")
+    if np.any(np.abs(a) > WIRE_COORD_MAX):
+        raise InvalidInputError(f"{name} has a component beyond +-{WIRE_COORD_MAX:g} m: {a.tolist()}")
     return a
 
 
@@ -93,8 +92,11 @@ def detection_from_proto(d: observation_pb2.Detection, object_ids, name: str):
     from genmos.errors import UnknownObjectError
     from genmos.octree.observation import Detection
 
+    check_id(d.label, f"{name}.label")
     if d.label not in object_ids:
-        raise UnknownObjectError(f"{name}.label {d.label!r} is not a configured object (known: {sorted(object_ids)})")
+        raise UnknownObjectError(
+            f"{name}.label {shown(d.label)} is not a configured object (known: {shown(sorted(object_ids))})"
+        )
     if not (np.isfinite(d.score) and 0.0 <= d.score <= 1.0):
         raise InvalidInputError(f"{name}.score must be in [0, 1], got {d.score}")
     if not d.HasField("box"):

@@ -11,16 +11,23 @@ ListenServer subscribers. The lifecycle::
 Transitions not in :data:`TRANSITIONS` raise ``RuntimeError`` (a server bug,
 mapped to INTERNAL); calls made in the wrong state raise the typed
 ``PreconditionError`` subclasses before anything changes.
+
+The registry enforces the agent limits of :class:`genmos.server.limits.ServerLimits`
+(agents per server, estimated memory per agent and per server) at create time,
+and each entry keeps the replies of its last requests that carried a
+``request_id`` (:class:`ReplayLog`), so a retried request is answered, not applied twice.
 """
 
 from __future__ import annotations
 
 import enum
+import hashlib
 import itertools
 import queue
 import threading
 import time
 import uuid
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,12 +36,16 @@ from genmos.errors import (
     ActionInFlightError,
     AgentExistsError,
     AgentNotReadyError,
+    InvalidInputError,
     PlannerNotSetError,
-    ResourceLimitError,
     SearchFinishedError,
     StaleActionError,
     UnknownAgentError,
 )
+from genmos.ids import shown
+from genmos.server.limits import CallGate, ServerLimits
+
+WAKE = object()  # put on subscriber queues to make ListenServer re-check the server's state
 
 
 class AgentState(enum.Enum):
@@ -77,12 +88,46 @@ class InFlight:
     planned: Any  # genmos.planner PlannedMove | PlannedFind
 
 
+class ReplayLog:
+    """Replies to the last ``capacity`` requests that carried a request_id, keyed by that id.
+
+    A request is fingerprinted by the SHA-256 of its deterministic serialization;
+    the same id with a different request is InvalidInputError (ids are never reused).
+    """
+
+    def __init__(self, capacity: int = 64):
+        self.capacity = capacity
+        self._replies: OrderedDict[str, tuple[bytes, Any]] = OrderedDict()
+
+    @staticmethod
+    def fingerprint(request) -> bytes:
+        return hashlib.sha256(request.SerializeToString(deterministic=True)).digest()
+
+    def lookup(self, request_id: str, fingerprint: bytes):
+        """The reply stored for ``request_id`` (None when new)."""
+        hit = self._replies.get(request_id)
+        if hit is None:
+            return None
+        if hit[0] != fingerprint:
+            raise InvalidInputError(
+                f"request_id {shown(request_id)} was already used for a different request; use a new id"
+            )
+        return hit[1]
+
+    def store(self, request_id: str, fingerprint: bytes, reply) -> None:
+        self._replies[request_id] = (fingerprint, reply)
+        while len(self._replies) > self.capacity:
+            self._replies.popitem(last=False)
+
+
 class AgentEntry:
     """One robot's agent: config, core agent (after the first region), state, lock, subscribers."""
 
-    def __init__(self, robot_id: str, config: AgentConfig):
+    def __init__(self, robot_id: str, config: AgentConfig, est_bytes: int = 0):
         self.robot_id = robot_id
         self.config = config
+        self.est_bytes = est_bytes  # estimated memory (limits.estimate_agent_bytes)
+        self.replays = ReplayLog()
         self.agent = None  # genmos.planner.agent.SearchAgent once READY
         self.lock = threading.RLock()
         self.in_flight: InFlight | None = None
@@ -124,29 +169,29 @@ class AgentEntry:
     def require_agent(self):
         if self.agent is None:
             raise AgentNotReadyError(
-                f"agent {self.robot_id!r} has no search region yet: call UpdateSearchRegion first"
+                f"agent {self.robot_id} has no search region yet: call UpdateSearchRegion first"
             )
         return self.agent
 
     def require_can_plan(self):
         agent = self.require_agent()
         if self._state is S.DONE or agent.done:
-            raise SearchFinishedError(f"agent {self.robot_id!r}: every target is already found")
+            raise SearchFinishedError(f"agent {self.robot_id}: every target is already found")
         if self.in_flight is not None:
             raise ActionInFlightError(
-                f"agent {self.robot_id!r}: action {self.in_flight.action_id} is still in flight; "
+                f"agent {self.robot_id}: action {self.in_flight.action_id} is still in flight; "
                 "report it finished or aborted with ProcessObservation first"
             )
         if not agent.has_planner:
-            raise PlannerNotSetError(f"agent {self.robot_id!r} has no planner: call CreatePlanner first")
+            raise PlannerNotSetError(f"agent {self.robot_id} has no planner: call CreatePlanner first")
         return agent
 
     def require_in_flight(self, action_id: str) -> InFlight:
         if self.in_flight is None:
-            raise StaleActionError(f"action {action_id!r} is not in flight (no action is in flight)")
+            raise StaleActionError(f"action {shown(action_id)} is not in flight (no action is in flight)")
         if self.in_flight.action_id != action_id:
             raise StaleActionError(
-                f"action {action_id!r} is not the action in flight ({self.in_flight.action_id})"
+                f"action {shown(action_id)} is not the action in flight ({self.in_flight.action_id})"
             )
         return self.in_flight
 
@@ -176,6 +221,12 @@ class AgentEntry:
         for q in subs:
             q.put(ev)
 
+    def wake(self) -> None:
+        with self._subs_lock:
+            subs = list(self._subs)
+        for q in subs:
+            q.put(WAKE)
+
     def close(self) -> None:
         """Mark deleted and tell subscribers (their streams end)."""
         self.deleted = True
@@ -183,34 +234,61 @@ class AgentEntry:
 
 
 class AgentRegistry:
-    """Agents keyed by robot_id; thread-safe. A server-wide cap bounds open ListenServer streams."""
+    """Agents keyed by robot_id (ids already checked by the interceptor); thread-safe.
 
-    def __init__(self, max_listen_streams: int = 8):
+    ``limits``: agents per server and estimated memory, checked by :meth:`create`
+    before the agent exists; ``gate`` counts the calls in progress (the limits interceptor).
+    """
+
+    def __init__(self, limits: ServerLimits | None = None):
         self._lock = threading.Lock()
         self._agents: dict[str, AgentEntry] = {}
-        self.max_listen_streams = max_listen_streams
-        self._streams = 0
+        self.limits = limits or ServerLimits()
+        self.gate = CallGate(self.limits)
+
+    @property
+    def num_streams(self) -> int:
+        """Open ListenServer streams."""
+        return self.gate.open_streams()
+
+    def wake_streams(self) -> None:
+        """Wake every ListenServer stream (they re-check the server state at once)."""
+        with self._lock:
+            entries = list(self._agents.values())
+        for e in entries:
+            e.wake()
 
     def create(self, robot_id: str, config: AgentConfig) -> AgentEntry:
+        est = self.limits.check_agent(config)
         with self._lock:
             if robot_id in self._agents:
-                raise AgentExistsError(f"an agent for robot_id {robot_id!r} already exists (DeleteAgent it first)")
-            entry = AgentEntry(robot_id, config)
+                raise AgentExistsError(f"an agent for robot_id {robot_id} already exists (DeleteAgent it first)")
+            self.limits.check_server(len(self._agents), self._total_bytes(), est)
+            entry = AgentEntry(robot_id, config, est)
             self._agents[robot_id] = entry
             return entry
+
+    def _total_bytes(self) -> int:
+        return sum(e.est_bytes for e in self._agents.values())
+
+    @property
+    def total_bytes(self) -> int:
+        """Estimated memory of every agent, bytes."""
+        with self._lock:
+            return self._total_bytes()
 
     def get(self, robot_id: str) -> AgentEntry:
         with self._lock:
             entry = self._agents.get(robot_id)
         if entry is None:
-            raise UnknownAgentError(f"no agent for robot_id {robot_id!r} (call CreateAgent first)")
+            raise UnknownAgentError(f"no agent for robot_id {shown(robot_id)} (call CreateAgent first)")
         return entry
 
     def delete(self, robot_id: str) -> None:
         with self._lock:
             entry = self._agents.pop(robot_id, None)
         if entry is None:
-            raise UnknownAgentError(f"no agent for robot_id {robot_id!r}")
+            raise UnknownAgentError(f"no agent for robot_id {shown(robot_id)}")
         entry.close()
 
     def reset(self) -> int:
@@ -228,20 +306,3 @@ class AgentRegistry:
     def request_region_update(self, robot_id: str, reason: str) -> None:
         """Ask the robot's ListenServer subscribers for a fresh UpdateSearchRegion."""
         self.get(robot_id).publish(EventType.REQUEST_UPDATE_SEARCH_REGION, reason)
-
-    def acquire_stream(self) -> None:
-        with self._lock:
-            if self._streams >= self.max_listen_streams:
-                raise ResourceLimitError(
-                    f"too many open ListenServer streams ({self._streams}); the limit is {self.max_listen_streams}"
-                )
-            self._streams += 1
-
-    def release_stream(self) -> None:
-        with self._lock:
-            self._streams -= 1
-
-    @property
-    def num_streams(self) -> int:
-        with self._lock:
-            return self._streams

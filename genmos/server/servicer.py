@@ -1,16 +1,23 @@
 """The ``genmos.v1.GenMOS`` servicer: validates wire input, then drives the agent under its lock.
 
-Each handler (1) converts and validates the whole request (``convert``),
-(2) takes the agent's lock, checks the lifecycle precondition, and
-(3) calls the core agent, changing lifecycle state only after the core call
-succeeded. Handlers raise ``genmos.errors`` exceptions; the interceptor maps
-them to status codes (``genmos/server/errors.py``).
+Each handler (1) converts and validates the whole request (``convert``,
+``limits``), (2) takes the agent's lock (waiting at most until the call's
+deadline), checks the lifecycle precondition, (3) checks that the client is
+still there and its deadline has not passed (else nothing is applied:
+DEADLINE_EXCEEDED), and (4) calls the core agent, changing lifecycle state
+only after the core call succeeded. UpdateSearchRegion and ProcessObservation
+with a ``request_id`` answer a repeated request with the stored first reply.
+While the server stops, calls (a planning PlanAction too) end UNAVAILABLE.
+Handlers raise exceptions; the interceptor maps them to status codes
+(``genmos/server/errors.py``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
+import threading
 import time
 
 import numpy as np
@@ -19,9 +26,11 @@ from genmos.config import load_agent_config, load_planner_config
 from genmos.errors import (
     ActionInFlightError,
     InvalidInputError,
+    ResourceLimitError,
     UnknownAgentError,
     UnknownObjectError,
 )
+from genmos.ids import check_id, shown
 from genmos.proto.v1 import (
     action_pb2,
     agent_pb2,
@@ -29,7 +38,17 @@ from genmos.proto.v1 import (
     observation_pb2,
 )
 from genmos.server import convert as C
-from genmos.server.registry import AgentEntry, AgentRegistry, AgentState, Event, EventType, InFlight
+from genmos.server.errors import DeadlinePassedError, ServerStoppingError
+from genmos.server.limits import ServerLimits
+from genmos.server.registry import (
+    WAKE,
+    AgentEntry,
+    AgentRegistry,
+    AgentState,
+    Event,
+    EventType,
+    InFlight,
+)
 
 log = logging.getLogger("genmos.server")
 
@@ -56,10 +75,31 @@ def _search_agent_class():
 
 def _check_object_ids(ids, known, name: str) -> list[str]:
     ids = list(ids)
+    for i, oid in enumerate(ids):
+        check_id(oid, f"{name}[{i}]")
     unknown = [i for i in ids if i not in known]
     if unknown:
-        raise UnknownObjectError(f"{name} names unknown object ids {unknown} (known: {sorted(known)})")
+        raise UnknownObjectError(
+            f"{name} names unknown object ids {shown(unknown)} (known: {shown(sorted(known))})"
+        )
     return ids
+
+
+def _count_above(belief, threshold: float, level: int) -> int:
+    """Voxels ``belief.above(threshold, level)`` would return, counted without exporting them."""
+    v = belief.values(level)
+    return int(np.count_nonzero((v >= threshold * belief.normalizer) & (v > 0)))
+
+
+def _request_id(request) -> str | None:
+    return check_id(request.request_id, "request_id") if request.request_id else None
+
+
+def _check_not_expired(context) -> None:
+    """Raise DeadlinePassedError when the client left or its deadline passed: nothing may be applied."""
+    remaining = context.time_remaining()
+    if not context.is_active() or (remaining is not None and remaining <= 0):
+        raise DeadlinePassedError("the call's deadline passed before its change was committed; nothing was applied")
 
 
 def _event_pb(ev: Event) -> agent_pb2.ListenServerResponse:
@@ -75,14 +115,23 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
     re-checks that its client is still there, so no worker thread is pinned.
     """
 
-    def __init__(self, registry: AgentRegistry | None = None, listen_poll_s: float = 0.5):
+    def __init__(
+        self,
+        registry: AgentRegistry | None = None,
+        listen_poll_s: float = 0.5,
+        stopping: threading.Event | None = None,
+    ):
         self.registry = registry or AgentRegistry()
+        self.limits: ServerLimits = self.registry.limits
         self.listen_poll_s = listen_poll_s
+        self.stopping = stopping or threading.Event()
 
     # --- lifecycle -----------------------------------------------------------------
     def CreateAgent(self, request, context):
         robot_id = C.robot_id_from_proto(request.robot_id)
-        config = load_agent_config(request.config_yaml)
+        self.limits.check_config_text(request.config_yaml)
+        config = load_agent_config(request.config_yaml, max_objects=self.limits.max_objects)
+        self.limits.check_planner(config.planner.planning_time, config.planner.num_sims, "planner.")
         entry = self.registry.create(robot_id, config)
         return agent_pb2.CreateAgentResponse(
             state=_STATE_PB[entry.state], object_ids=[o.id for o in config.objects]
@@ -90,44 +139,54 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
 
     def UpdateSearchRegion(self, request, context):
         entry = self.registry.get(request.robot_id)
+        request_id = _request_id(request)
         if not request.HasField("cloud"):
             raise InvalidInputError("cloud is required")
         cloud = C.cloud_from_proto(request.cloud)
         pose = C.pose_from_proto(request.camera_pose, "camera_pose") if request.HasField("camera_pose") else None
         center = C.vec3_from_proto(request.region_center, "region_center") if request.HasField("region_center") else None
-        with entry.lock:
-            self._alive(entry)
+        fingerprint = entry.replays.fingerprint(request) if request_id else b""
+        with self._locked(entry, context):
+            if request_id and (reply := entry.replays.lookup(request_id, fingerprint)) is not None:
+                return reply
             if entry.agent is None:
                 if pose is None:
                     raise InvalidInputError("camera_pose is required on the first UpdateSearchRegion")
                 config = entry.config
-                if center is not None:
-                    region = config.search_region.model_copy(update={"center": tuple(center.tolist())})
-                    config = config.model_copy(update={"search_region": region})
+                if center is not None or config.search_region.center is None:
+                    # the region center: region_center, else the camera position; validated like the config
+                    config = config.with_center(tuple((center if center is not None else pose[:3]).tolist()))
                 agent = _search_agent_class()(config, cloud, pose)
+                _check_not_expired(context)
+                self._alive(entry)
                 entry.agent, entry.config = agent, config
                 entry.settle()
                 created = True
             else:
                 if center is not None:
                     raise InvalidInputError("region_center can only be set on the first UpdateSearchRegion")
+                _check_not_expired(context)
                 entry.agent.update_region(cloud)
                 created = False
-            return agent_pb2.UpdateSearchRegionResponse(
+            reply = agent_pb2.UpdateSearchRegionResponse(
                 state=_STATE_PB[entry.state], created=created, num_points=len(cloud)
             )
+            if request_id:
+                entry.replays.store(request_id, fingerprint, reply)
+            return reply
 
     def CreatePlanner(self, request, context):
         entry = self.registry.get(request.robot_id)
         overrides = C.planner_overrides_from_proto(request)
-        with entry.lock:
-            self._alive(entry)
+        with self._locked(entry, context):
             agent = entry.require_agent()
             if entry.in_flight is not None:
                 raise ActionInFlightError(
                     f"action {entry.in_flight.action_id} is in flight; report it before replacing the planner"
                 )
             planner_config = load_planner_config(entry.config.planner, overrides)
+            self.limits.check_planner(planner_config.planning_time, planner_config.num_sims, "")
+            _check_not_expired(context)
             agent.set_planner(planner_config)
             entry.config = entry.config.model_copy(update={"planner": planner_config})
             entry.settle()
@@ -145,26 +204,34 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
     # --- observe / plan ----------------------------------------------------------------
     def ProcessObservation(self, request, context):
         entry = self.registry.get(request.robot_id)
+        request_id = _request_id(request)
         known = {o.id for o in entry.config.objects}
+        if not request.HasField("camera_pose"):
+            raise InvalidInputError("camera_pose is required")
         pose = C.pose_from_proto(request.camera_pose, "camera_pose")
         detections = [
             C.detection_from_proto(d, known, f"detections[{i}]") for i, d in enumerate(request.detections)
         ]
         found = _check_object_ids(request.objects_found, known, "objects_found")
         result = request.action_result if request.HasField("action_result") else None
-        if result is not None and result.status not in _ACTION_STATUS:
-            raise InvalidInputError(
-                "action_result.status must be ACTION_STATUS_FINISHED or ACTION_STATUS_ABORTED, got "
-                f"{result.status}"
-            )
-        with entry.lock:
-            self._alive(entry)
+        if result is not None:
+            check_id(result.action_id, "action_result.action_id")
+            if result.status not in _ACTION_STATUS:
+                raise InvalidInputError(
+                    "action_result.status must be ACTION_STATUS_FINISHED or ACTION_STATUS_ABORTED, got "
+                    f"{result.status}"
+                )
+        fingerprint = entry.replays.fingerprint(request) if request_id else b""
+        with self._locked(entry, context):
+            if request_id and (reply := entry.replays.lookup(request_id, fingerprint)) is not None:
+                return reply
             agent = entry.require_agent()
             planned = None
             if result is not None:
                 flight = entry.require_in_flight(result.action_id)
                 if result.status == observation_pb2.ACTION_STATUS_FINISHED:
                     planned = flight.planned
+            _check_not_expired(context)
             summary = agent.update(pose, detections, objects_found=found, action=planned)
             if result is not None:
                 entry.in_flight = None
@@ -178,15 +245,18 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
                 resp.fov_voxels.CopyFrom(
                     C.voxels_to_proto(summary.visible_world, entry.config.search_region.res)
                 )
+            if request_id:
+                entry.replays.store(request_id, fingerprint, resp)
             return resp
 
     def PlanAction(self, request, context):
         entry = self.registry.get(request.robot_id)
-        with entry.lock:
-            self._alive(entry)
+        with self._locked(entry, context):
             agent = entry.require_can_plan()
             t0 = time.perf_counter()
-            planned = agent.plan(cancel=lambda: entry.deleted or not context.is_active())
+            planned = agent.plan(
+                cancel=lambda: entry.deleted or self.stopping.is_set() or not context.is_active()
+            )
             elapsed = time.perf_counter() - t0
             self._alive(entry)
             if not context.is_active():
@@ -224,9 +294,14 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
         max_level = int(np.log2(entry.config.search_region.octree_size))
         if request.level > max_level:
             raise InvalidInputError(f"level must be in 0..{max_level}, got {request.level}")
-        with entry.lock:
-            self._alive(entry)
+        if top_k is not None:
+            cells = (entry.config.search_region.octree_size >> request.level) ** 3
+            self.limits.check_reply_voxels(min(top_k, cells) * len(ids))
+        with self._locked(entry, context):
             agent = entry.require_agent()
+            if top_k is None:  # count the reply before building it
+                thr = 0.0 if threshold is None else threshold
+                self.limits.check_reply_voxels(sum(_count_above(agent.beliefs[oid], thr, int(request.level)) for oid in ids))
             beliefs = agent.object_beliefs(ids, top_k=top_k, threshold=threshold, level=int(request.level))
             found = set(agent.found)
             resp = agent_pb2.GetObjectBeliefsResponse()
@@ -248,8 +323,7 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
 
     def GetRobotBelief(self, request, context):
         entry = self.registry.get(request.robot_id)
-        with entry.lock:
-            self._alive(entry)
+        with self._locked(entry, context):
             agent = entry.require_agent()
             rs = agent.robot_state()
             nodes = np.asarray(rs.graph_nodes_world, dtype=np.float32).reshape(-1, 3)
@@ -273,7 +347,6 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
         wait at once, so the worker thread is freed as soon as the client goes.
         """
         entry = self.registry.get(request.robot_id)
-        self.registry.acquire_stream()
         q = entry.subscribe()
         try:
             context.add_callback(lambda: q.put(None))
@@ -288,6 +361,10 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
                 try:
                     ev = q.get(timeout=self.listen_poll_s)
                 except queue.Empty:
+                    ev = WAKE
+                if self.stopping.is_set():
+                    raise ServerStoppingError("the server is stopping; listen again once it is back")
+                if ev is WAKE:
                     continue
                 if ev is None:
                     return
@@ -296,11 +373,26 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
                     return
         finally:
             entry.unsubscribe(q)
-            self.registry.release_stream()
 
     # --- helpers -------------------------------------------------------------------------
-    @staticmethod
-    def _alive(entry: AgentEntry) -> None:
+    def _alive(self, entry: AgentEntry) -> None:
+        if self.stopping.is_set():
+            raise ServerStoppingError("the server is stopping; retry once it is back")
         if entry.deleted:
-            raise UnknownAgentError(f"agent {entry.robot_id!r} was deleted")
+            raise UnknownAgentError(f"agent {entry.robot_id} was deleted")
+
+    @contextlib.contextmanager
+    def _locked(self, entry: AgentEntry, context):
+        """Hold ``entry.lock``, waiting at most lock_wait_s or until the call's deadline; then check alive."""
+        remaining = context.time_remaining()
+        wait = self.limits.lock_wait_s if remaining is None else max(0.0, min(remaining, self.limits.lock_wait_s))
+        if not entry.lock.acquire(timeout=wait):
+            if remaining is not None and remaining <= self.limits.lock_wait_s:
+                raise DeadlinePassedError(f"agent {entry.robot_id} stayed busy until the call's deadline; nothing was applied")
+            raise ResourceLimitError(f"agent {entry.robot_id} stayed busy for {self.limits.lock_wait_s:g} s (retry later)")
+        try:
+            self._alive(entry)
+            yield
+        finally:
+            entry.lock.release()
 

@@ -37,7 +37,9 @@ class _FakeRpcError(grpc.RpcError):
         (grpc.StatusCode.FAILED_PRECONDITION, CE.FailedPreconditionError, False),
         (grpc.StatusCode.RESOURCE_EXHAUSTED, CE.ResourceExhaustedError, False),
         (grpc.StatusCode.INTERNAL, CE.InternalError, False),
-        (grpc.StatusCode.PERMISSION_DENIED, CE.PersistentError, False),
+        (grpc.StatusCode.PERMISSION_DENIED, CE.PermissionDeniedError, False),
+        (grpc.StatusCode.UNAUTHENTICATED, CE.UnauthenticatedError, False),
+        (grpc.StatusCode.DATA_LOSS, CE.PersistentError, False),
     ],
 )
 def test_exception_tree(code, cls, retryable):

@@ -20,8 +20,9 @@ from grpc_reflection.v1alpha.proto_reflection_descriptor_database import (
 from server_scene import SMALL_YAML, START, scene_cloud
 
 from genmos.client.client import GenMOSClient
-from genmos.client.errors import NotFoundError
-from genmos.server.app import ServerSettings, create_server
+from genmos.client.errors import NotFoundError, ResourceExhaustedError, UnavailableError
+from genmos.server.app import ServerConfigError, ServerSettings, create_server
+from genmos.server.limits import ServerLimits
 
 
 def _wait(pred, timeout=10.0):
@@ -82,20 +83,27 @@ def test_disconnect_ends_stream_and_cycles_leave_server_responsive(server, clien
     assert client.update_search_region("l2", scene_cloud(), START).created
 
 
-def test_listen_stream_limit():
-    srv, port = create_server(ServerSettings(port=0, max_workers=4, max_listen_streams=1, listen_poll_s=0.1))
+def test_listen_stream_limits_per_robot_and_in_all():
+    limits = ServerLimits(max_streams_per_robot=1, max_streams=3)
+    srv, port = create_server(ServerSettings(port=0, max_workers=4, listen_poll_s=0.1, limits=limits))
     try:
         with GenMOSClient(f"127.0.0.1:{port}") as c:
-            c.create_agent("x", SMALL_YAML)
+            for rid in ("x", "y", "z", "w"):
+                c.create_agent(rid, SMALL_YAML)
             s1 = c.listen_server("x")
             next(iter(s1))
-            from genmos.client.errors import ResourceExhaustedError
-
-            with pytest.raises(ResourceExhaustedError, match="ListenServer"):
+            with pytest.raises(ResourceExhaustedError, match="per-robot limit is 1"):
                 next(iter(c.listen_server("x")))
+            # other robots still get their stream: the limit is per robot
+            others = [c.listen_server(rid) for rid in ("y", "z")]
+            assert all(next(iter(s)).type == "status" for s in others)
+            with pytest.raises(ResourceExhaustedError, match="the limit is 3"):
+                next(iter(c.listen_server("w")))
             s1.cancel()
-            assert _wait(lambda: srv.registry.num_streams == 0)
+            assert _wait(lambda: srv.registry.num_streams == 2)
             assert next(iter(c.listen_server("x"))).type == "status"
+            for s in others:
+                s.cancel()
     finally:
         srv.stop(0)
 
@@ -128,23 +136,24 @@ def test_health_serving_and_reflection(server):
         assert "PlanAction" in [m.name for m in fd.service[0].method]
 
 
-def test_stop_ends_streams_and_refuses_calls():
+def test_stop_ends_streams_unavailable_and_refuses_calls():
     srv, port = create_server(ServerSettings(port=0, listen_poll_s=0.1))
-    c = GenMOSClient(f"127.0.0.1:{port}", timeout=5)
+    c = GenMOSClient(f"127.0.0.1:{port}", timeout=5, retries=0)
     c.create_agent("s", SMALL_YAML)
-    events = []
+    events, errors = [], []
 
     def consume():
-        events.extend(c.listen_server("s"))
+        try:
+            events.extend(c.listen_server("s"))
+        except UnavailableError as e:
+            errors.append(e)
 
     t = threading.Thread(target=consume, daemon=True)
     t.start()
     assert _wait(lambda: len(events) >= 1)
     srv.stop(1.0)
     t.join(10)
-    assert not t.is_alive() and events[-1].type == "agent_deleted"
-    from genmos.client.errors import UnavailableError
-
+    assert not t.is_alive() and errors and "stopping" in errors[0].details
     with pytest.raises(UnavailableError):
         c.get_robot_belief("s")
     c.close()
@@ -181,23 +190,31 @@ def test_genmos_serve_stops_gracefully_on_signal(sig):
             proc.kill()
 
 
-def test_listen_streams_never_take_every_worker():
-    assert ServerSettings(max_workers=16).listen_limit() == 8
-    assert ServerSettings(max_workers=4, max_listen_streams=1).listen_limit() == 1
-    # asking for as many streams as workers (or more) still leaves a worker for unary RPCs
-    assert ServerSettings(max_workers=4, max_listen_streams=4).listen_limit() == 3
-    assert ServerSettings(max_workers=4, max_listen_streams=100).listen_limit() == 3
-    srv, port = create_server(ServerSettings(port=0, max_workers=2, max_listen_streams=2, listen_poll_s=0.1))
+def test_streams_never_take_the_unary_workers():
+    limits = ServerLimits(max_streams_per_robot=4, max_streams=4, max_calls_per_robot=1)
+    srv, port = create_server(ServerSettings(port=0, max_workers=2, listen_poll_s=0.1, limits=limits))
     try:
         with GenMOSClient(f"127.0.0.1:{port}", timeout=10) as c:
             c.create_agent("w", SMALL_YAML)
-            s1 = c.listen_server("w")
-            next(iter(s1))
-            from genmos.client.errors import ResourceExhaustedError
-
-            with pytest.raises(ResourceExhaustedError, match="ListenServer"):
-                next(iter(c.listen_server("w")))
-            assert c.reset() == 1  # a unary RPC still gets a worker
-            s1.cancel()
+            streams = [c.listen_server("w") for _ in range(4)]
+            assert all(next(iter(s)).type == "status" for s in streams)
+            assert srv.registry.num_streams == 4
+            # both unary workers are still free: health and calls answer
+            with grpc.insecure_channel(f"127.0.0.1:{port}") as ch:
+                resp = health_pb2_grpc.HealthStub(ch).Check(health_pb2.HealthCheckRequest(service=""), timeout=5)
+                assert resp.status == health_pb2.HealthCheckResponse.SERVING
+            assert c.create_agent("w2", SMALL_YAML) == ["cup", "book"]
+            assert c.reset() == 2
+            for s in streams:
+                s.cancel()
     finally:
         srv.stop(0)
+
+
+def test_settings_are_checked_before_binding():
+    with pytest.raises(ServerConfigError, match="max_workers"):
+        create_server(ServerSettings(port=0, max_workers=1))
+    with pytest.raises(ServerConfigError, match="max_plans"):
+        create_server(ServerSettings(port=0, max_workers=4, limits=ServerLimits(max_plans=4)))
+    with pytest.raises(ServerConfigError, match="positive"):
+        create_server(ServerSettings(port=0, limits=ServerLimits(max_agents=0)))

@@ -76,16 +76,18 @@ class CreateAgentResponse(_message.Message):
     def __init__(self, state: _Optional[_Union[AgentState, str]] = ..., object_ids: _Optional[_Iterable[str]] = ...) -> None: ...
 
 class UpdateSearchRegionRequest(_message.Message):
-    __slots__ = ("robot_id", "cloud", "camera_pose", "region_center")
+    __slots__ = ("robot_id", "cloud", "camera_pose", "region_center", "request_id")
     ROBOT_ID_FIELD_NUMBER: _ClassVar[int]
     CLOUD_FIELD_NUMBER: _ClassVar[int]
     CAMERA_POSE_FIELD_NUMBER: _ClassVar[int]
     REGION_CENTER_FIELD_NUMBER: _ClassVar[int]
+    REQUEST_ID_FIELD_NUMBER: _ClassVar[int]
     robot_id: str
     cloud: _geometry_pb2.PointCloud
     camera_pose: _geometry_pb2.Pose
     region_center: _geometry_pb2.Vec3
-    def __init__(self, robot_id: _Optional[str] = ..., cloud: _Optional[_Union[_geometry_pb2.PointCloud, _Mapping]] = ..., camera_pose: _Optional[_Union[_geometry_pb2.Pose, _Mapping]] = ..., region_center: _Optional[_Union[_geometry_pb2.Vec3, _Mapping]] = ...) -> None: ...
+    request_id: str
+    def __init__(self, robot_id: _Optional[str] = ..., cloud: _Optional[_Union[_geometry_pb2.PointCloud, _Mapping]] = ..., camera_pose: _Optional[_Union[_geometry_pb2.Pose, _Mapping]] = ..., region_center: _Optional[_Union[_geometry_pb2.Vec3, _Mapping]] = ..., request_id: _Optional[str] = ...) -> None: ...
 
 class UpdateSearchRegionResponse(_message.Message):
     __slots__ = ("state", "created", "num_points")

@@ -40,7 +40,7 @@ class ActionResult(_message.Message):
     def __init__(self, action_id: _Optional[str] = ..., status: _Optional[_Union[ActionStatus, str]] = ...) -> None: ...
 
 class ProcessObservationRequest(_message.Message):
-    __slots__ = ("robot_id", "camera_pose", "detections", "objects_found", "action_result", "return_fov_voxels", "stamp")
+    __slots__ = ("robot_id", "camera_pose", "detections", "objects_found", "action_result", "return_fov_voxels", "stamp", "request_id")
     ROBOT_ID_FIELD_NUMBER: _ClassVar[int]
     CAMERA_POSE_FIELD_NUMBER: _ClassVar[int]
     DETECTIONS_FIELD_NUMBER: _ClassVar[int]
@@ -48,6 +48,7 @@ class ProcessObservationRequest(_message.Message):
     ACTION_RESULT_FIELD_NUMBER: _ClassVar[int]
     RETURN_FOV_VOXELS_FIELD_NUMBER: _ClassVar[int]
     STAMP_FIELD_NUMBER: _ClassVar[int]
+    REQUEST_ID_FIELD_NUMBER: _ClassVar[int]
     robot_id: str
     camera_pose: _geometry_pb2.Pose
     detections: _containers.RepeatedCompositeFieldContainer[Detection]
@@ -55,7 +56,8 @@ class ProcessObservationRequest(_message.Message):
     action_result: ActionResult
     return_fov_voxels: bool
     stamp: _timestamp_pb2.Timestamp
-    def __init__(self, robot_id: _Optional[str] = ..., camera_pose: _Optional[_Union[_geometry_pb2.Pose, _Mapping]] = ..., detections: _Optional[_Iterable[_Union[Detection, _Mapping]]] = ..., objects_found: _Optional[_Iterable[str]] = ..., action_result: _Optional[_Union[ActionResult, _Mapping]] = ..., return_fov_voxels: _Optional[bool] = ..., stamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ...) -> None: ...
+    request_id: str
+    def __init__(self, robot_id: _Optional[str] = ..., camera_pose: _Optional[_Union[_geometry_pb2.Pose, _Mapping]] = ..., detections: _Optional[_Iterable[_Union[Detection, _Mapping]]] = ..., objects_found: _Optional[_Iterable[str]] = ..., action_result: _Optional[_Union[ActionResult, _Mapping]] = ..., return_fov_voxels: _Optional[bool] = ..., stamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., request_id: _Optional[str] = ...) -> None: ...
 
 class ObjectObservationSummary(_message.Message):
     __slots__ = ("object_id", "num_labeled")

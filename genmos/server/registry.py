@@ -91,8 +91,9 @@ class InFlight:
 class ReplayLog:
     """Replies to the last ``capacity`` requests that carried a request_id, keyed by that id.
 
-    A request is fingerprinted by the SHA-256 of its deterministic serialization;
-    the same id with a different request is InvalidInputError (ids are never reused).
+    A request is fingerprinted by the SHA-256 of its deterministic serialization
+    without its informational ``stamp``; the same id with a different request is
+    InvalidInputError (ids are never reused).
     """
 
     def __init__(self, capacity: int = 64):
@@ -101,6 +102,9 @@ class ReplayLog:
 
     @staticmethod
     def fingerprint(request) -> bytes:
+        if request.DESCRIPTOR.fields_by_name.get("stamp") is not None and request.HasField("stamp"):
+            request = type(request).FromString(request.SerializeToString())
+            request.ClearField("stamp")
         return hashlib.sha256(request.SerializeToString(deterministic=True)).digest()
 
     def lookup(self, request_id: str, fingerprint: bytes):

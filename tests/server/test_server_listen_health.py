@@ -159,7 +159,7 @@ def test_stop_ends_streams_unavailable_and_refuses_calls():
     c.close()
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("sig", [signal.SIGINT])  # SIGTERM: test_server_deadlines.py (with a plan in flight)
 def test_genmos_serve_stops_gracefully_on_signal(sig):
     root = Path(__file__).resolve().parents[2]
     proc = subprocess.Popen(

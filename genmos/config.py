@@ -41,6 +41,7 @@ REWARD_MAX = 1.0e6  # |reward| and costs
 LIKELIHOOD_MAX = 1.0e9  # detector alpha / beta
 QUAT_TOLERANCE = 1e-3  # |norm - 1| allowed for a configured rotation
 MAX_YAML_NODES = 100_000  # YAML nodes after alias expansion
+MAX_INFLATION_WORK = 512  # octree_size x inflation / res: the obstacle dilation costs its cube
 
 
 class _Strict(BaseModel):
@@ -109,6 +110,12 @@ class SearchRegionConfig(_Strict):
 
     @model_validator(mode="after")
     def _has_cells(self) -> SearchRegionConfig:
+        cells = self.inflation / self.res
+        if self.octree_size * cells > MAX_INFLATION_WORK:
+            raise ValueError(
+                f"inflation {self.inflation:g} m is {cells:g} cells of res {self.res:g} m; octree_size x "
+                f"inflation / res must be <= {MAX_INFLATION_WORK} (the obstacle dilation grows with its cube)"
+            )
         for axis, size in zip("xyz", self.region_size):
             if not any(_axis_cells(self.octree_size, self.res, size / 2.0)):
                 raise ValueError(

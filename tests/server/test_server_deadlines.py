@@ -20,7 +20,7 @@ from genmos.client.client import GenMOSClient
 from genmos.client.types import Pose
 from genmos.server.app import ServerSettings, create_server
 
-BIG_YAML = SMALL_YAML.replace("octree_size: 16, res: 0.2", "octree_size: 128, res: 0.025")
+BIG_YAML = SMALL_YAML.replace("octree_size: 16, res: 0.2", "octree_size: 64, res: 0.05")
 LONG_PLAN_YAML = SMALL_YAML.replace("{type: pouct, num_sims: 30, max_depth: 4}", "{type: pouct, planning_time: 20}")
 
 
@@ -36,8 +36,8 @@ def _wait(pred, timeout=30.0):
 def test_expired_first_region_is_not_applied(server, client):
     srv, _ = server
     client.create_agent("late", BIG_YAML)
-    with pytest.raises(CE.DeadlineExceededError):  # building a 128^3 agent takes longer than 0.2 s
-        GenMOSClient(client.address, timeout=0.2, retries=0).update_search_region("late", scene_cloud(), START)
+    with pytest.raises(CE.DeadlineExceededError):  # building a 64^3 agent takes longer than 0.1 s
+        GenMOSClient(client.address, timeout=0.1, retries=0).update_search_region("late", scene_cloud(), START)
     assert _wait(lambda: srv.gate.active_calls("late") == 0)  # the server finished the call ...
     with pytest.raises(CE.FailedPreconditionError, match="no search region"):  # ... and applied nothing
         client.get_robot_belief("late")

@@ -22,6 +22,7 @@ _BENCHES = {
     "octree": ("genmos.bench.octree", "octree belief, occupancy and camera timings"),
     "planner": ("genmos.bench.planner", "planner simulations per second and plan time"),
     "server": ("genmos.bench.server", "RPC latencies over loopback"),
+    "fairness": ("genmos.bench.fairness", "one robot's latency while other robots load the server"),
     "thesis": ("genmos.bench.thesis", "the thesis simulation table"),
 }
 

@@ -55,13 +55,14 @@ class ServerLimits:
     max_num_sims: int = 100_000  # ceiling of planner.num_sims
     max_belief_voxels: int = 2_000_000  # voxels in one GetObjectBeliefs reply (16 B each)
     max_calls_per_robot: int = 4  # concurrent unary calls naming one robot_id (at most max_workers - 1)
-    max_plans: int | None = None  # concurrent PlanActions; None = max_workers // 2
+    max_plans: int = 2  # PlanActions planning at once (POUCT holds the GIL: more only slice the CPU)
+    max_plan_queue: int | None = None  # PlanActions admitted (planning + waiting); None = max_workers // 2
     max_streams_per_robot: int = 2  # open ListenServer streams per robot_id
     max_streams: int = 64  # open ListenServer streams in all (each has its own thread)
     lock_wait_s: float = 30.0  # longest wait for a busy agent (less if the deadline is sooner)
 
     def validated(self, max_workers: int) -> ServerLimits:
-        """These limits with ``max_plans`` resolved and ``max_calls_per_robot`` cut to max_workers - 1;
+        """These limits with ``max_plan_queue`` resolved and ``max_calls_per_robot`` cut to max_workers - 1;
         InvalidInputError on a value out of range."""
         for f in fields(self):
             v = getattr(self, f.name)
@@ -69,15 +70,17 @@ class ServerLimits:
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 < v < float("inf")):
                 raise InvalidInputError(f"server limit {f.name} must be a positive number, got {v!r}")
-        plans = max(1, max_workers // 2) if self.max_plans is None else int(self.max_plans)
-        if plans >= max_workers:
+        queue = max(1, max_workers // 2) if self.max_plan_queue is None else int(self.max_plan_queue)
+        if queue >= max_workers:
             raise InvalidInputError(
-                f"max_plans ({plans}) must be below max_workers ({max_workers}): plans may not take every worker"
+                f"max_plan_queue ({queue}) must be below max_workers ({max_workers}): plans may not take every worker"
             )
+        plans = min(int(self.max_plans), queue)
         calls = max(1, min(int(self.max_calls_per_robot), max_workers - 1))  # one robot never takes every worker
-        return ServerLimits(
-            **{**{f.name: getattr(self, f.name) for f in fields(self)}, "max_plans": plans, "max_calls_per_robot": calls}
-        )
+        return ServerLimits(**{
+            **{f.name: getattr(self, f.name) for f in fields(self)},
+            "max_plans": plans, "max_plan_queue": queue, "max_calls_per_robot": calls,
+        })
 
     # --- request checks -----------------------------------------------------------------
     def check_config_text(self, text: str) -> None:
@@ -135,7 +138,9 @@ class CallGate:
         self._lock = threading.Lock()
         self._calls: Counter[str] = Counter()
         self._streams: Counter[str] = Counter()
-        self._plans = 0
+        self._plans = 0  # admitted: planning or waiting for a slot
+        self._running = 0
+        self._slots = threading.Semaphore(limits.max_plans or 1)
 
     @contextlib.contextmanager
     def call(self, robot_id: str):
@@ -156,16 +161,31 @@ class CallGate:
                     del self._calls[robot_id]
 
     @contextlib.contextmanager
-    def plan(self):
-        """One PlanAction (at most max_plans at once, server-wide)."""
+    def plan(self, wait_s: float):
+        """One PlanAction: admitted while fewer than max_plan_queue are (else ResourceLimitError), then
+        waits up to ``wait_s`` for one of max_plans planning slots (else DeadlinePassedError)."""
+        from genmos.server.errors import DeadlinePassedError
+
         with self._lock:
-            if self._plans >= self.limits.max_plans:
+            if self._plans >= self.limits.max_plan_queue:
                 raise ResourceLimitError(
-                    f"{self._plans} PlanActions are running; the server limit is {self.limits.max_plans} (retry later)"
+                    f"{self._plans} PlanActions are running or queued; the server limit is "
+                    f"{self.limits.max_plan_queue} (retry later)"
                 )
             self._plans += 1
         try:
-            yield
+            if not self._slots.acquire(timeout=max(0.0, wait_s)):
+                raise DeadlinePassedError(
+                    f"no planning slot freed up within the call's deadline ({self.limits.max_plans} plan at once)"
+                )
+            with self._lock:
+                self._running += 1
+            try:
+                yield
+            finally:
+                with self._lock:
+                    self._running -= 1
+                self._slots.release()
         finally:
             with self._lock:
                 self._plans -= 1
@@ -204,6 +224,13 @@ class CallGate:
 
     @property
     def running_plans(self) -> int:
+        """PlanActions planning now."""
+        with self._lock:
+            return self._running
+
+    @property
+    def admitted_plans(self) -> int:
+        """PlanActions planning or waiting for a slot."""
         with self._lock:
             return self._plans
 
@@ -230,7 +257,9 @@ class LimitsInterceptor(grpc.ServerInterceptor):
                     if rid is not None:
                         stack.enter_context(gate.call(rid))
                     if method == "PlanAction":
-                        stack.enter_context(gate.plan())
+                        remaining = context.time_remaining()
+                        wait = gate.limits.lock_wait_s if remaining is None else remaining
+                        stack.enter_context(gate.plan(wait))
                     return behavior(request, context)
 
             return wrapped

@@ -155,34 +155,36 @@ def test_one_robot_cannot_take_every_worker(small_server):
 
 
 def test_long_plans_are_capped_and_others_still_answer(small_server):
-    srv, c = small_server(max_plans=2)
+    srv, c = small_server(max_plans=1, max_plan_queue=2)
     port = int(c.address.rsplit(":", 1)[1])
     for rid in ("p1", "p2", "p3", "b"):
         c.create_agent(rid, _yaml(16, 1, "{planning_time: 20}"))
         c.update_search_region(rid, scene_cloud(), START)
         c.create_planner(rid)
-    outcome = []
+    outcome = {}
 
     def plan(rid):
         try:
             c.plan_action(rid)
-            outcome.append("planned")
+            outcome[rid] = "planned"
         except CE.GenMOSClientError as e:
-            outcome.append(e.code)
+            outcome[rid] = e.code
 
     threads = [threading.Thread(target=plan, args=(rid,)) for rid in ("p1", "p2")]
     for t in threads:
         t.start()
-    assert _wait(lambda: srv.gate.running_plans == 2)
-    with pytest.raises(CE.ResourceExhaustedError, match="2 PlanActions are running; the server limit is 2"):
+    assert _wait(lambda: srv.gate.admitted_plans == 2 and srv.gate.running_plans == 1)  # one plans, one waits
+    with pytest.raises(CE.ResourceExhaustedError, match="2 PlanActions are running or queued; the server limit is 2"):
         c.plan_action("p3")
     assert c.get_robot_belief("b").state == "planner_set"
     assert _health(port) == health_pb2.HealthCheckResponse.SERVING
-    c.delete_agent("p1")  # a deleted agent's plan stops at once
+    c.delete_agent("p1")  # a deleted agent's plan stops at once; the waiting one gets the slot
+    assert _wait(lambda: "p1" in outcome and srv.gate.running_plans == 1)
     c.delete_agent("p2")
     for t in threads:
         t.join(20)
-    assert outcome == [grpc.StatusCode.NOT_FOUND] * 2
+    assert outcome == {"p1": grpc.StatusCode.NOT_FOUND, "p2": grpc.StatusCode.NOT_FOUND}
+    assert srv.gate.admitted_plans == 0
 
 
 class _StillRobot:

@@ -214,7 +214,7 @@ def test_streams_never_take_the_unary_workers():
 def test_settings_are_checked_before_binding():
     with pytest.raises(ServerConfigError, match="max_workers"):
         create_server(ServerSettings(port=0, max_workers=1))
-    with pytest.raises(ServerConfigError, match="max_plans"):
-        create_server(ServerSettings(port=0, max_workers=4, limits=ServerLimits(max_plans=4)))
+    with pytest.raises(ServerConfigError, match="max_plan_queue"):
+        create_server(ServerSettings(port=0, max_workers=4, limits=ServerLimits(max_plan_queue=4)))
     with pytest.raises(ServerConfigError, match="positive"):
         create_server(ServerSettings(port=0, limits=ServerLimits(max_agents=0)))

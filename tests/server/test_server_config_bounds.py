@@ -9,7 +9,7 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from server_scene import SMALL_YAML, START, scene_cloud
+from server_scene import scene_cloud
 
 from genmos.client import errors as CE
 from genmos.client.types import Detection, Pose

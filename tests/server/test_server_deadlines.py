@@ -105,7 +105,7 @@ class _DropFirstReply(grpc.UnaryUnaryClientInterceptor):
 
 @pytest.mark.parametrize("method", ["UpdateSearchRegion", "ProcessObservation"])
 def test_sdk_retry_of_an_applied_request_is_not_applied_twice(server, client, method):
-    srv, port = server
+    _, port = server
     client.create_agent("retry", SMALL_YAML)
     drop = _DropFirstReply(method)
     flaky = GenMOSClient(f"127.0.0.1:{port}", timeout=30, retries=2, retry_backoff_s=0.01, interceptors=[drop])

@@ -16,7 +16,13 @@ from hypothesis import strategies as st
 from server_scene import START
 
 from genmos.client.client import GenMOSClient, cloud_pb
-from genmos.proto.v1 import action_pb2, agent_pb2, genmos_service_pb2_grpc, geometry_pb2, observation_pb2
+from genmos.proto.v1 import (
+    action_pb2,
+    agent_pb2,
+    genmos_service_pb2_grpc,
+    geometry_pb2,
+    observation_pb2,
+)
 from genmos.server.app import ServerSettings, create_server
 from genmos.server.limits import ServerLimits
 
@@ -64,7 +70,7 @@ def live():
 
 
 def _run(live, method: str, request) -> None:
-    srv, client, raw, ensure_agent = live
+    _, client, raw, ensure_agent = live
     ensure_agent()
     try:
         if method == "ListenServer":

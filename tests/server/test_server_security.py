@@ -11,7 +11,9 @@ import grpc
 import pytest
 import yaml
 from grpc_health.v1 import health_pb2, health_pb2_grpc
-from grpc_reflection.v1alpha.proto_reflection_descriptor_database import ProtoReflectionDescriptorDatabase
+from grpc_reflection.v1alpha.proto_reflection_descriptor_database import (
+    ProtoReflectionDescriptorDatabase,
+)
 from server_certs import make_pki
 from server_scene import SMALL_YAML, START, scene_cloud
 
@@ -88,7 +90,7 @@ def test_exposure_rule_refuses_before_binding(pki):
         s.check()
     root = Path(__file__).resolve().parents[2]
     proc = subprocess.run([sys.executable, "-m", "genmos.cli", "serve", "--host", "0.0.0.0", "--port", "0"],
-                          cwd=root, capture_output=True, text=True, timeout=60)
+                          cwd=root, capture_output=True, text=True, timeout=60, check=False)
     assert proc.returncode == 2
     assert "refusing to serve 0.0.0.0" in proc.stderr and "--insecure" in proc.stderr
 
@@ -150,9 +152,9 @@ def test_token_from_environment_and_see_all_reset(pki, tls_server, monkeypatch):
 
 def test_plaintext_client_cannot_talk_to_tls_server(pki, tls_server):
     _, port = tls_server
-    with GenMOSClient(f"127.0.0.1:{port}", timeout=5, token_file=pki["token_a"], retries=0) as plain:
-        with pytest.raises(CE.UnavailableError):
-            plain.get_robot_belief("robot-a")
+    plain = GenMOSClient(f"127.0.0.1:{port}", timeout=5, token_file=pki["token_a"], retries=0)
+    with plain, pytest.raises(CE.UnavailableError):
+        plain.get_robot_belief("robot-a")
 
 
 def test_mutual_tls_needs_a_client_certificate(pki, tmp_path):
@@ -165,9 +167,9 @@ def test_mutual_tls_needs_a_client_certificate(pki, tmp_path):
         with _client(pki, port, "a") as no_cert, pytest.raises(CE.UnavailableError):
             no_cert.create_agent("robot-a", SMALL_YAML)
         other = make_pki(tmp_path, ca_name="someone-else")  # a certificate the server's CA did not sign
-        with _client(pki, port, "a", tls_cert=other["client_cert"], tls_key=other["client_key"]) as wrong:
-            with pytest.raises(CE.UnavailableError):
-                wrong.create_agent("robot-a", SMALL_YAML)
+        wrong = _client(pki, port, "a", tls_cert=other["client_cert"], tls_key=other["client_key"])
+        with wrong, pytest.raises(CE.UnavailableError):
+            wrong.create_agent("robot-a", SMALL_YAML)
         with _client(pki, port, "a", tls_cert=pki["client_cert"], tls_key=pki["client_key"]) as ok:
             assert ok.create_agent("robot-a", SMALL_YAML) == ["cup", "book"]
     finally:

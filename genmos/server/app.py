@@ -174,7 +174,7 @@ def create_server(settings: ServerSettings | None = None, ready: bool = True) ->
     interceptors = [RpcInterceptor(stopping)]
     if tokens is not None:
         interceptors.append(AuthInterceptor(tokens))
-    interceptors.append(LimitsInterceptor(registry.gate))
+    interceptors.append(LimitsInterceptor(registry.gate, stopping))
     msg_limit = int(settings.max_message_bytes)
     server = grpc.server(
         # unary calls get max_workers threads; each open stream (at most max_streams) one more

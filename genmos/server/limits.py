@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import threading
+import time
 from collections import Counter
 from dataclasses import dataclass, fields
 
@@ -161,9 +162,12 @@ class CallGate:
                     del self._calls[robot_id]
 
     @contextlib.contextmanager
-    def plan(self, wait_s: float):
+    def plan(self, wait_s: float, abandoned=lambda: None):
         """One PlanAction: admitted while fewer than max_plan_queue are (else ResourceLimitError), then
-        waits up to ``wait_s`` for one of max_plans planning slots (else DeadlinePassedError)."""
+        waits up to ``wait_s`` for one of max_plans planning slots (else DeadlinePassedError).
+
+        ``abandoned()`` is polled while waiting: an exception it returns is raised (client gone, server stopping).
+        """
         from genmos.server.errors import DeadlinePassedError
 
         with self._lock:
@@ -174,10 +178,15 @@ class CallGate:
                 )
             self._plans += 1
         try:
-            if not self._slots.acquire(timeout=max(0.0, wait_s)):
-                raise DeadlinePassedError(
-                    f"no planning slot freed up within the call's deadline ({self.limits.max_plans} plan at once)"
-                )
+            end = time.monotonic() + max(0.0, wait_s)
+            while not self._slots.acquire(timeout=max(0.0, min(0.1, end - time.monotonic()))):
+                exc = abandoned()
+                if exc is not None:
+                    raise exc
+                if time.monotonic() >= end:
+                    raise DeadlinePassedError(
+                        f"no planning slot freed up within the call's deadline ({self.limits.max_plans} plan at once)"
+                    )
             with self._lock:
                 self._running += 1
             try:
@@ -238,8 +247,9 @@ class CallGate:
 class LimitsInterceptor(grpc.ServerInterceptor):
     """Applies a :class:`CallGate` to every GenMOS call: per-robot unary calls, PlanActions, streams."""
 
-    def __init__(self, gate: CallGate):
+    def __init__(self, gate: CallGate, stopping: threading.Event | None = None):
         self.gate = gate
+        self.stopping = stopping or threading.Event()
 
     def intercept_service(self, continuation, handler_call_details):
         from genmos.server.interceptors import method_name, robot_id_of, wrap_handler
@@ -248,7 +258,16 @@ class LimitsInterceptor(grpc.ServerInterceptor):
         handler = continuation(handler_call_details)
         if method is None:
             return handler
-        gate = self.gate
+        gate, stopping = self.gate, self.stopping
+
+        def abandoned(context):
+            from genmos.server.errors import DeadlinePassedError, ServerStoppingError
+
+            if stopping.is_set():
+                return ServerStoppingError("the server is stopping; retry once it is back")
+            if not context.is_active():
+                return DeadlinePassedError("the client left while the plan waited for a slot")
+            return None
 
         def unary(behavior):
             def wrapped(request, context):
@@ -259,7 +278,7 @@ class LimitsInterceptor(grpc.ServerInterceptor):
                     if method == "PlanAction":
                         remaining = context.time_remaining()
                         wait = gate.limits.lock_wait_s if remaining is None else remaining
-                        stack.enter_context(gate.plan(wait))
+                        stack.enter_context(gate.plan(wait, lambda: abandoned(context)))
                     return behavior(request, context)
 
             return wrapped

@@ -19,6 +19,7 @@ from genmos.client import errors as CE
 from genmos.client.client import GenMOSClient
 from genmos.client.types import Pose
 from genmos.server.app import ServerSettings, create_server
+from genmos.server.limits import ServerLimits
 
 BIG_YAML = SMALL_YAML.replace("octree_size: 16, res: 0.2", "octree_size: 64, res: 0.05")
 LONG_PLAN_YAML = SMALL_YAML.replace("{type: pouct, num_sims: 30, max_depth: 4}", "{type: pouct, planning_time: 20}")
@@ -31,6 +32,14 @@ def _wait(pred, timeout=30.0):
             return True
         time.sleep(0.02)
     return False
+
+
+def _held(lock) -> bool:
+    """True when another thread holds ``lock``."""
+    if lock.acquire(blocking=False):
+        lock.release()
+        return False
+    return True
 
 
 def test_expired_first_region_is_not_applied(server, client):
@@ -124,11 +133,13 @@ def test_sdk_retry_of_an_applied_request_is_not_applied_twice(server, client, me
 
 
 def test_stop_gives_in_flight_calls_unavailable():
-    srv, port = create_server(ServerSettings(port=0, grace_s=5.0, listen_poll_s=0.1))
+    limits = ServerLimits(max_plans=1)
+    srv, port = create_server(ServerSettings(port=0, grace_s=5.0, listen_poll_s=0.1, limits=limits))
     c = GenMOSClient(f"127.0.0.1:{port}", timeout=30, retries=0)
-    c.create_agent("busy", LONG_PLAN_YAML)
-    c.update_search_region("busy", scene_cloud(), START)
-    c.create_planner("busy")
+    for rid in ("busy", "queued"):
+        c.create_agent(rid, LONG_PLAN_YAML)
+        c.update_search_region(rid, scene_cloud(), START)
+        c.create_planner(rid)
     got = {}
 
     def call(name, fn):
@@ -138,16 +149,18 @@ def test_stop_gives_in_flight_calls_unavailable():
         except CE.GenMOSClientError as e:
             got[name] = e
 
-    plan = threading.Thread(target=call, args=("plan", lambda: c.plan_action("busy")))
-    plan.start()
-    assert _wait(lambda: srv.gate.running_plans == 1)
-    waiter = threading.Thread(target=call, args=("belief", lambda: c.get_robot_belief("busy")))
-    waiter.start()  # waits for the agent the plan holds
-    assert _wait(lambda: srv.gate.active_calls("busy") == 2)
+    threads = [threading.Thread(target=call, args=(rid, lambda rid=rid: c.plan_action(rid))) for rid in ("busy", "queued")]
+    for t in threads:
+        t.start()
+    assert _wait(lambda: srv.gate.running_plans == 1 and srv.gate.admitted_plans == 2)  # one plans, one waits
+    planning = next(rid for rid in ("busy", "queued") if _held(srv.registry.get(rid).lock))
+    threads.append(threading.Thread(target=call, args=("belief", lambda: c.get_robot_belief(planning))))
+    threads[-1].start()  # waits for the agent the plan holds
+    assert _wait(lambda: srv.gate.active_calls() == 3)
     srv.stop()
-    plan.join(10)
-    waiter.join(10)
-    for name in ("plan", "belief"):
+    for t in threads:
+        t.join(10)
+    for name in ("busy", "queued", "belief"):
         assert isinstance(got[name], CE.UnavailableError) and "stopping" in got[name].details, got
     c.close()
 

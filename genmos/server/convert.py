@@ -42,7 +42,8 @@ def quat_from_proto(q: geometry_pb2.Quaternion, name: str) -> np.ndarray:
     a = np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
     if not np.all(np.isfinite(a)):
         raise InvalidPoseError(f"{name} has a NaN or infinite component: {a.tolist()}")
-    norm = float(np.linalg.norm(a))
+    with np.errstate(over="ignore"):  # a huge component: norm inf, rejected below
+        norm = float(np.linalg.norm(a))
     if abs(norm - 1.0) > QUAT_TOLERANCE:
         raise InvalidPoseError(f"{name} is not a unit quaternion (norm {norm:.6g}); send (x, y, z, w) with norm 1")
     return a / norm

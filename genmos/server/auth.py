@@ -7,7 +7,7 @@ Token file (YAML)::
         sha256: 9f86d0...            # hex SHA-256 of the token (or `token: <plain text>`)
         robots: [spot-1]             # robot ids this token may act for
       - name: ops
-        token_file: /etc/genmos/ops.token   # the token is this file's text (stripped)
+        token_file: ops.token        # the token is this file's text (stripped); relative to this file
         robots: []
         see_all: true                # may read every agent (GetObjectBeliefs, GetRobotBelief, ListenServer)
         reset: true                  # may call Reset
@@ -105,7 +105,8 @@ class TokenTable:
             else:
                 if "token_file" in e:
                     try:
-                        token = Path(e["token_file"]).read_text().strip()
+                        tf = Path(e["token_file"])
+                        token = (tf if tf.is_absolute() else path.parent / tf).read_text().strip()
                     except (OSError, TypeError) as err:
                         raise InvalidInputError(f"{where}.token_file: {err}") from None
                 else:

@@ -36,7 +36,7 @@ def pki(tmp_path_factory):
     tokens = {"tokens": [
         {"name": "a", "token": TOKEN_A, "robots": ["robot-a"]},
         {"name": "b", "sha256": hashlib.sha256(TOKEN_B.encode()).hexdigest(), "robots": ["robot-b"]},
-        {"name": "ops", "token_file": str(folder / "ops.token"), "robots": [], "see_all": True, "reset": True},
+        {"name": "ops", "token_file": "ops.token", "robots": [], "see_all": True, "reset": True},  # beside the file
     ]}
     paths["tokens"] = folder / "tokens.yaml"
     paths["tokens"].write_text(yaml.safe_dump(tokens))

@@ -1,4 +1,5 @@
-"""Simulated scenes: the YAML format version 1 of DESIGN.md ("Simulated scenes").
+"""Simulated scenes: the YAML format version 1 of DESIGN.md ("Simulated scenes"), with the optional
+keys of docs/simulator.md (robot base, clearance, Find tolerance, the agent's detector, ``extends``).
 
 :func:`load_scene` parses and validates a scene file. Every error is a
 :class:`SceneError` whose message names the file, the YAML line and the bad
@@ -12,6 +13,7 @@ world z from +x, positive pitch looks down).
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,10 +24,22 @@ from genmos.errors import InvalidConfigError
 
 FORMAT_VERSION = 1
 _EPS = 1e-9
+_REPO = Path(__file__).resolve().parents[2]
+DATA_PREFIX = "$GENMOS_DATA/"
+
+
+def shared_data_dir() -> Path:
+    """Where ``$GENMOS_DATA/`` paths point: env ``GENMOS_DATA``, else ``<repo>/../shared/data``."""
+    env = os.environ.get("GENMOS_DATA")
+    return Path(env) if env else _REPO.parent / "shared" / "data"
 
 
 class SceneError(InvalidConfigError):
     """A scene file does not validate; the message names the file, line and key."""
+
+
+class SceneDataMissing(SceneError):
+    """A file the scene refers to (``environment_cloud``, ``extends``) does not exist (e.g. shared data absent)."""
 
 
 @dataclass(frozen=True)
@@ -69,6 +83,27 @@ class DetectorSpec:
 
 
 @dataclass(frozen=True)
+class BaseSpec:
+    """How the camera moves. ``free``: a free-flying camera (an arm's workspace; any collision-free 3D
+    path in the reach box). ``mobile``: the camera rides a base, a vertical cylinder of ``radius`` from
+    ``floor`` to ``height`` (m) that drives on the floor around every obstacle reaching into that
+    height band; the camera's height changes along a mast within ``robot.reach``."""
+
+    type: str = "free"  # "free" | "mobile"
+    radius: float = 0.25
+    height: float = 0.5
+    floor: float = 0.0
+
+
+@dataclass(frozen=True)
+class AgentDetectorSpec:
+    """The detector rates the agent is told (a miscalibrated model); None fields = the true rates."""
+
+    true_positive: float | None = None
+    false_positive: float | None = None
+
+
+@dataclass(frozen=True)
 class Scene:
     """A validated scene (format version 1). ``environment_cloud`` is the loaded (N, 3) float32 cloud or None."""
 
@@ -90,6 +125,12 @@ class Scene:
     budget_s: float
     environment_cloud: np.ndarray | None = field(default=None, compare=False, repr=False)
     environment_cloud_path: Path | None = None
+    base: BaseSpec = BaseSpec()
+    clearance: float = 0.02  # m, between the camera (or base) and every obstacle along a path
+    path_res: float = 0.1  # m, cell edge of the motion planner's grid
+    find_tolerance: float | None = None  # m the target's box grows for a correct Find; None = one octree cell
+    agent_detector: AgentDetectorSpec = AgentDetectorSpec()
+    comment: str = ""  # the scene file's leading comment block (what makes it hard)
 
     @property
     def region_min(self) -> np.ndarray:
@@ -202,12 +243,23 @@ def _string(ctx: _Ctx, value, path: tuple) -> str:
     return value
 
 
-def _load_cloud(ctx: _Ctx, path_value: str, base: Path | None, key_path: tuple) -> tuple[np.ndarray, Path]:
-    p = Path(path_value)
-    if not p.is_absolute() and base is not None:
-        p = base / p
+def _resolve(ctx: _Ctx, path_value: str, base: Path | None, key_path: tuple) -> Path:
+    """A referenced file: ``$GENMOS_DATA/...`` (see :func:`shared_data_dir`), absolute, or relative to the
+    scene file. SceneDataMissing when it does not exist."""
+    if path_value.startswith(DATA_PREFIX):
+        p = shared_data_dir() / path_value[len(DATA_PREFIX):]
+    else:
+        p = Path(path_value)
+        if not p.is_absolute() and base is not None:
+            p = base / p
     if not p.exists():
-        raise ctx.error(key_path, f"file not found: {p}")
+        e = ctx.error(key_path, f"file not found: {p}")
+        raise SceneDataMissing(str(e))
+    return p
+
+
+def _load_cloud(ctx: _Ctx, path_value: str, base: Path | None, key_path: tuple) -> tuple[np.ndarray, Path]:
+    p = _resolve(ctx, path_value, base, key_path)
     suffix = p.suffix.lower()
     try:
         if suffix == ".npy":
@@ -233,7 +285,44 @@ def _load_cloud(ctx: _Ctx, path_value: str, base: Path | None, key_path: tuple) 
 
 
 # --------------------------------------------------------------------------- loader
-_TOP_KEYS = {"version", "name", "region", "robot", "obstacles", "environment_cloud", "objects", "detector", "budget_s"}
+_TOP_KEYS = {"version", "name", "region", "robot", "obstacles", "environment_cloud", "objects", "detector", "budget_s",
+             "find_tolerance", "agent_detector", "extends"}
+
+
+def _leading_comment(text: str) -> str:
+    """The comment lines of a scene file before its first key after ``name`` (joined, '#' stripped)."""
+    out = []
+    for ln in text.splitlines():
+        t = ln.strip()
+        if t.startswith("#"):
+            out.append(t.lstrip("#").strip())
+        elif t and not t.startswith(("version", "name")) and out:
+            break
+    return " ".join(x for x in out if x)
+
+
+def _merge_base(ctx: _Ctx, data: dict, base_dir: Path | None) -> dict:
+    """``extends: FILE``: FILE's top-level keys, each replaced wholesale by this file's (FILE validated first;
+    its relative ``environment_cloud`` is resolved against FILE's folder)."""
+    ref = _string(ctx, data["extends"], ("extends",))
+    path = _resolve(ctx, ref, base_dir, ("extends",))
+    load_scene(path)  # a broken base reports its own file and line
+    btext = path.read_text()
+    _Ctx(str(path), btext)
+    bdata = yaml.safe_load(btext)
+    if "extends" in bdata:
+        raise ctx.error(("extends",), f"{path} itself uses extends (one level only)")
+    if bdata.get("environment_cloud") is not None:
+        cloud = str(bdata["environment_cloud"])
+        if not cloud.startswith(DATA_PREFIX) and not Path(cloud).is_absolute():
+            bdata["environment_cloud"] = str(path.resolve().parent / cloud)
+    bdata.pop("name", None)  # the name is this file's (its stem by default)
+    merged = {**bdata, **{k: v for k, v in data.items() if k != "extends"}}
+    line = ctx.lines.get(("extends",), 1)
+    for k in merged:
+        if k not in data:
+            ctx.lines[(k,)] = line  # an inherited key's errors point at the extends line
+    return merged
 
 
 def load_scene(source: str | Path, text: str | None = None) -> Scene:
@@ -256,7 +345,12 @@ def load_scene(source: str | Path, text: str | None = None) -> Scene:
         scene_path = None
     ctx = _Ctx(name_src, text)
     data = yaml.safe_load(text)
-    data = _mapping(ctx, data, (), _TOP_KEYS, {"version", "region", "robot", "objects"})
+    data = _mapping(ctx, data, (), _TOP_KEYS)
+    if "extends" in data:
+        data = _merge_base(ctx, data, base)
+    for k in ("version", "region", "robot", "objects"):
+        if k not in data:
+            raise ctx.error((), f"missing required key '{k}'")
 
     version = data["version"]
     if version != FORMAT_VERSION or isinstance(version, bool):
@@ -269,7 +363,8 @@ def load_scene(source: str | Path, text: str | None = None) -> Scene:
     rmin = np.asarray(center) - 0.5 * np.asarray(size)
     rmax = np.asarray(center) + 0.5 * np.asarray(size)
 
-    robot = _mapping(ctx, data["robot"], ("robot",), {"start", "camera", "speed", "reach"}, {"start"})
+    robot = _mapping(ctx, data["robot"], ("robot",), {"start", "camera", "speed", "reach", "base", "clearance",
+                                                       "path_res"}, {"start"})
     start = _mapping(ctx, robot["start"], ("robot", "start"), {"position", "yaw_deg", "pitch_deg"}, {"position"})
     start_pos = _vec3(ctx, start["position"], ("robot", "start", "position"))
     yaw = _number(ctx, start.get("yaw_deg", 0.0), ("robot", "start", "yaw_deg"))
@@ -298,6 +393,25 @@ def load_scene(source: str | Path, text: str | None = None) -> Scene:
             raise ctx.error(("robot", "reach", "max"), "must be above reach.min on every axis")
     else:
         reach_min, reach_max = tuple(map(float, rmin)), tuple(map(float, rmax))
+
+    bp = ("robot", "base")
+    raw_base = robot.get("base", {})
+    if isinstance(raw_base, str):
+        raw_base = {"type": raw_base}
+    bmap = _mapping(ctx, raw_base, bp, {"type", "radius", "height", "floor"})
+    btype = bmap.get("type", "free")
+    if btype not in ("free", "mobile"):
+        raise ctx.error(bp + ("type",), f"must be 'free' or 'mobile', got {btype!r}")
+    base_spec = BaseSpec(
+        type=btype,
+        radius=_number(ctx, bmap.get("radius", 0.25), bp + ("radius",), lo=0),
+        height=_number(ctx, bmap.get("height", 0.5), bp + ("height",)),
+        floor=_number(ctx, bmap.get("floor", 0.0), bp + ("floor",)),
+    )
+    if base_spec.height <= base_spec.floor:
+        raise ctx.error(bp + ("height",), f"must be above base.floor ({base_spec.floor}), got {base_spec.height}")
+    clearance = _number(ctx, robot.get("clearance", 0.02), ("robot", "clearance"), lo=0)
+    path_res = _number(ctx, robot.get("path_res", 0.1), ("robot", "path_res"), lo=0.01)
 
     obstacles: list[Obstacle] = []
     raw_obs = data.get("obstacles")
@@ -369,117 +483,26 @@ def load_scene(source: str | Path, text: str | None = None) -> Scene:
         occlusion=_bool(ctx, det.get("occlusion", True), dp + ("occlusion",)),
     )
     budget = _number(ctx, data.get("budget_s", 180.0), ("budget_s",), lo=0, lo_open=True)
+    tol = data.get("find_tolerance")
+    tol = None if tol is None else _number(ctx, tol, ("find_tolerance",), lo=0)
+    ad = _mapping(ctx, data.get("agent_detector") or {}, ("agent_detector",), {"true_positive", "false_positive"})
+    ap = ("agent_detector",)
+    agent_det = AgentDetectorSpec(
+        true_positive=None if ad.get("true_positive") is None else _number(
+            ctx, ad["true_positive"], ap + ("true_positive",), lo=0, hi=1),
+        false_positive=None if ad.get("false_positive") is None else _number(
+            ctx, ad["false_positive"], ap + ("false_positive",), lo=0, hi=1, hi_open=True),
+    )
 
     return Scene(
         name=name, path=scene_path, region_center=center, region_size=size,
         start_position=start_pos, start_yaw_deg=yaw, start_pitch_deg=pitch, camera=camera,
         linear_speed=linear, angular_speed=angular, reach_min=reach_min, reach_max=reach_max,
         obstacles=tuple(obstacles), objects=tuple(objects), detector=detector, budget_s=budget,
-        environment_cloud=cloud, environment_cloud_path=cloud_path,
+        environment_cloud=cloud, environment_cloud_path=cloud_path, base=base_spec, clearance=clearance,
+        path_res=path_res, find_tolerance=tol, agent_detector=agent_det, comment=_leading_comment(text),
     )
 
 
-# --------------------------------------------------------------------------- trial placement
-def _support_surfaces(scene: Scene) -> list[tuple[np.ndarray, np.ndarray, float]]:
-    """Horizontal support rectangles (xy min, xy max, top z): obstacle tops inside the region, plus the
-    region's bottom face unless an obstacle (a floor box) covers the region's whole footprint."""
-    rmin, rmax = scene.region_min, scene.region_max
-    out = []
-    floor_covered = False
-    for ob in scene.obstacles:
-        lo = np.maximum(np.asarray(ob.min[:2]), rmin[:2])
-        hi = np.minimum(np.asarray(ob.max[:2]), rmax[:2])
-        z = float(ob.max[2])
-        if np.any(hi <= lo) or not (rmin[2] - 1e-6 <= z < rmax[2]):
-            continue
-        if np.all(lo <= rmin[:2] + 1e-6) and np.all(hi >= rmax[:2] - 1e-6):
-            floor_covered = True
-        out.append((lo, hi, z))
-    if not floor_covered:
-        out.append((rmin[:2].copy(), rmax[:2].copy(), float(rmin[2])))
-    return out
-
-
-def _boxes_overlap(cmin: np.ndarray, cmax: np.ndarray, bmin: np.ndarray, bmax: np.ndarray) -> np.ndarray:
-    """(C,) True where candidate box c overlaps any box b with positive volume (touching is not overlap)."""
-    if len(bmin) == 0:
-        return np.zeros(len(cmin), dtype=bool)
-    ov = (cmin[:, None, :] < bmax[None, :, :] - 1e-6) & (cmax[:, None, :] > bmin[None, :, :] + 1e-6)
-    return ov.all(axis=2).any(axis=1)
-
-
-def _boxes_hold_points(cmin: np.ndarray, cmax: np.ndarray, pts: np.ndarray | None) -> np.ndarray:
-    """(C,) True where candidate box c holds a point of ``pts`` (sorted by x) strictly inside."""
-    out = np.zeros(len(cmin), dtype=bool)
-    if pts is None or len(pts) == 0:
-        return out
-    lo = np.searchsorted(pts[:, 0], cmin[:, 0] + 1e-6, side="left")
-    hi = np.searchsorted(pts[:, 0], cmax[:, 0] - 1e-6, side="right")
-    for c in np.flatnonzero(hi > lo):  # per candidate box (<= 256), vectorized over its x slice
-        seg = pts[lo[c]:hi[c], 1:]
-        out[c] = ((seg > cmin[c, 1:] + 1e-6) & (seg < cmax[c, 1:] - 1e-6)).all(axis=1).any()
-    return out
-
-
-def place_objects(scene: Scene, seed: int, trial: int = 0) -> dict[str, np.ndarray]:
-    """True (3,) center of every object for one trial.
-
-    ``position``: fixed; ``positions``: entry ``trial`` mod len; ``place``: drawn from
-    ``numpy.random.default_rng(seed)``: ``surface`` = uniform over the support area (a surface
-    chosen with probability proportional to its area - obstacle tops in the region and the
-    floor - then a uniform spot on it) where the object rests without overlapping obstacles or
-    earlier objects (rejection sampling); ``free`` = uniform in the region without overlap.
-    With an ``environment_cloud`` a drawn spot must also hold no cloud point (free space of the map).
-    Raises SceneError if no valid spot is found.
-    """
-    rng = np.random.default_rng(seed)
-    bmin, bmax = scene.obstacle_arrays()
-    rmin, rmax = scene.region_min, scene.region_max
-    placed_min: list[np.ndarray] = []
-    placed_max: list[np.ndarray] = []
-    out: dict[str, np.ndarray] = {}
-    surfaces = _support_surfaces(scene)
-    cloud = None
-    if scene.environment_cloud is not None:
-        cloud = np.asarray(scene.environment_cloud, dtype=np.float64)
-        cloud = cloud[np.argsort(cloud[:, 0], kind="stable")]
-    # uniform over the support area that can hold the object: each surface weighted by its usable area
-    usable = np.array([np.prod(np.clip(hi - lo, 0.0, None)) for lo, hi, _ in surfaces])
-    weights = usable / usable.sum() if usable.sum() > 0 else None
-    for ob in scene.objects:
-        half = 0.5 * np.asarray(ob.size)
-        if ob.position is not None:
-            c = np.asarray(ob.position, dtype=np.float64)
-        elif ob.positions is not None:
-            c = np.asarray(ob.positions[trial % len(ob.positions)], dtype=np.float64)
-        else:
-            c = None
-            for _ in range(50):
-                n = 256
-                if ob.place == "surface":
-                    idx = rng.choice(len(surfaces), size=n, p=weights)
-                    lo = np.array([surfaces[i][0] for i in idx]) + half[:2]
-                    hi = np.array([surfaces[i][1] for i in idx]) - half[:2]
-                    z = np.array([surfaces[i][2] for i in idx]) + half[2]
-                    xy = lo + rng.random((n, 2)) * (hi - lo)
-                    cand = np.column_stack([xy, z])
-                    ok = (hi > lo).all(axis=1)
-                else:
-                    cand = rmin + half + rng.random((n, 3)) * (rmax - rmin - 2 * half)
-                    ok = np.ones(n, dtype=bool)
-                ok &= ((cand - half) >= rmin - 1e-9).all(axis=1) & ((cand + half) <= rmax + 1e-9).all(axis=1)
-                ok &= ~_boxes_overlap(cand - half, cand + half, bmin, bmax)
-                if placed_min:
-                    ok &= ~_boxes_overlap(cand - half, cand + half, np.array(placed_min), np.array(placed_max))
-                if cloud is not None and ok.any():
-                    idx = np.flatnonzero(ok)
-                    ok[idx] = ~_boxes_hold_points(cand[idx] - half, cand[idx] + half, cloud)
-                if ok.any():
-                    c = cand[np.argmax(ok)]
-                    break
-            if c is None:
-                raise SceneError(f"{scene.name}: objects.{ob.id}: no free spot found for place '{ob.place}'")
-        placed_min.append(c - half)
-        placed_max.append(c + half)
-        out[ob.id] = c
-    return out
+# placement lives in its own module; re-exported here for the callers that load and place together
+from genmos.sim.placement import place_objects  # noqa: F401

@@ -163,9 +163,11 @@ class MovoRobot:
             self._lost.set()
 
     def _alive(self) -> bool:
-        return not self._lost.is_set()
+        return not self._lost.is_set() and not self._closing
 
     def _check(self, what: str) -> None:
+        if self._closing:
+            raise RosbridgeConnectionLost(f"the rosbridge connection to {self.url} was closed ({what})")
         if self._lost.is_set():
             raise RosbridgeConnectionLost(f"rosbridge connection to {self.url} lost ({what})")
 

@@ -36,7 +36,7 @@ CMD_VEL, VOICE = "/movo/manual_override/cmd_vel", "/movo/voice/text"
 TOPIC_TYPES = {
     "/tf": "tf2_msgs/TFMessage", "/tf_static": "tf2_msgs/TFMessage",
     "/kinect2/sd/points": "sensor_msgs/PointCloud2", "/genmos/detections": "vision_msgs/Detection3DArray",
-    CMD_VEL: "geometry_msgs/Twist", VOICE: "std_msgs/String",
+    CMD_VEL: "geometry_msgs/Twist", VOICE: "std_msgs/String", "/movo/camera_pose": "geometry_msgs/PoseStamped",
 }
 
 
@@ -163,7 +163,8 @@ class FakeRosbridge:
     """Serve a SimMovo on ws://127.0.0.1:<port>. Knobs: ``abort_base_goals`` (the next N move_base
     goals end ABORTED), ``drop_on_base_goal`` (close the websocket when the k-th base goal
     arrives, then keep serving reconnections), ``ghost`` (also report a detection in a frame TF
-    does not know). Records every goal, cancel, twist and spoken text."""
+    does not know), ``hang_base_goals`` (base goals stay ACTIVE until cancelled). Also publishes
+    the camera pose as geometry_msgs/PoseStamped in ``odom`` on ``/movo/camera_pose``. Records every goal, cancel, twist and spoken text."""
 
     def __init__(self, sim: SimMovo | None = None, actions=(MOVE_BASE, TORSO, HEAD)):
         self.sim = sim or SimMovo()
@@ -171,6 +172,7 @@ class FakeRosbridge:
         self.abort_base_goals = 0
         self.drop_on_base_goal = None
         self.ghost = False
+        self.hang_base_goals = False
         self.goals: dict[str, list[dict]] = {a: [] for a in (MOVE_BASE, TORSO, HEAD)}
         self.cancels: list[tuple[str, str]] = []
         self.twists: list[dict] = []
@@ -178,7 +180,7 @@ class FakeRosbridge:
         self.connections = 0
         self.ops: list[str] = []
         self._status: dict[str, dict[str, tuple[int, str]]] = {a: {} for a in actions}
-        self._conns: set = set()
+        self._conn_objs: dict[int, dict] = {}
         self._loop = asyncio.new_event_loop()
         self._ready = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True, name="fake-rosbridge")
@@ -199,7 +201,8 @@ class FakeRosbridge:
         self._tasks = [asyncio.ensure_future(self._periodic(0.1, self._pub_tf)),
                        asyncio.ensure_future(self._periodic(0.2, self._pub_status)),
                        asyncio.ensure_future(self._periodic(0.2, self._pub_detections)),
-                       asyncio.ensure_future(self._periodic(0.25, self._pub_cloud))]
+                       asyncio.ensure_future(self._periodic(0.25, self._pub_cloud)),
+                       asyncio.ensure_future(self._periodic(0.1, self._pub_pose))]
         self._ready.set()
 
     def close(self):
@@ -230,9 +233,7 @@ class FakeRosbridge:
 
     async def _handle(self, ws):
         conn = {"ws": ws, "subs": {}, "last": {}}
-        self._conns.add(id(conn))
         self.connections += 1
-        self._conn_objs = getattr(self, "_conn_objs", {})
         self._conn_objs[id(conn)] = conn
         try:
             async for raw in ws:
@@ -240,7 +241,6 @@ class FakeRosbridge:
         except Exception:  # noqa: BLE001 - a dropped client
             pass
         finally:
-            self._conns.discard(id(conn))
             self._conn_objs.pop(id(conn), None)
 
     async def _send(self, conn, topic, msg):
@@ -257,7 +257,7 @@ class FakeRosbridge:
             pass
 
     async def _broadcast(self, topic, msg_fn):
-        conns = [c for c in list(getattr(self, "_conn_objs", {}).values()) if topic in c["subs"]]
+        conns = [c for c in list(self._conn_objs.values()) if topic in c["subs"]]
         if not conns:
             return
         msg = msg_fn()
@@ -300,6 +300,10 @@ class FakeRosbridge:
             for gid, (st, _) in list(self._status[action].items()):
                 if (not msg.get("id") or msg["id"] == gid) and st in (0, 1):
                     self._status[action][gid] = (2, "preempted by cancel")
+                    res = {"header": {"seq": 0, "stamp": stamp(), "frame_id": ""},
+                           "status": {"goal_id": {"stamp": {"secs": 0, "nsecs": 0}, "id": gid}, "status": 2,
+                                      "text": "preempted by cancel"}, "result": {}}
+                    await self._broadcast(action + "/result", lambda res=res: res)
         elif topic.endswith("/goal") and topic[: -len("/goal")] in self.actions:
             await self._on_goal(conn, topic[: -len("/goal")], msg)
 
@@ -311,6 +315,8 @@ class FakeRosbridge:
         if action == MOVE_BASE and self.drop_on_base_goal == len(self.goals[MOVE_BASE]):
             self.drop_on_base_goal = None
             conn["ws"].transport.abort()  # the network drops: no close handshake
+            return
+        if action == MOVE_BASE and self.hang_base_goals:
             return
         await asyncio.sleep(0.05)
         status, text, result = 3, "", {}
@@ -359,6 +365,15 @@ class FakeRosbridge:
 
     async def _pub_detections(self):
         await self._broadcast("/genmos/detections", lambda: self.sim.detections(self.ghost))
+
+    async def _pub_pose(self):
+        def msg():
+            m = self.sim.link("kinect2_rgb_optical_frame")  # map == odom here
+            q = Rotation.from_matrix(m[:3, :3]).as_quat()
+            return {"header": {"seq": 0, "stamp": stamp(), "frame_id": "odom"},
+                    "pose": {"position": dict(zip("xyz", map(float, m[:3, 3]))),
+                             "orientation": dict(zip("xyzw", map(float, q)))}}
+        await self._broadcast("/movo/camera_pose", msg)
 
     async def _pub_cloud(self):
         await self._broadcast("/kinect2/sd/points", self.sim.cloud)

@@ -25,7 +25,7 @@ def _rosbridge_url(text: str) -> str:
     if u.scheme not in ("ws", "wss") or not u.hostname:
         raise argparse.ArgumentTypeError(f"must be a websocket URL like ws://HOST:9090, got {text!r}")
     try:
-        u.port
+        _ = u.port  # raises on a malformed port
     except ValueError:
         raise argparse.ArgumentTypeError(f"bad port in {text!r}") from None
     return text

@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from typing import Self
 
 import numpy as np
 import roslibpy
@@ -34,7 +35,14 @@ from . import kinematics
 from .cloud import crop_to_box, decode_points
 from .detections import to_world
 from .settings import MovoSettings
-from .tf import TFBuffer, TransformError, matrix_to_pose, pose_msg_to_matrix, strip_frame, transform_points
+from .tf import (
+    TFBuffer,
+    TransformError,
+    matrix_to_pose,
+    pose_msg_to_matrix,
+    strip_frame,
+    transform_points,
+)
 
 log = logging.getLogger("genmos_clients.movo")
 
@@ -80,7 +88,7 @@ def _stamp_now() -> dict:
 
 
 def _duration(s: float) -> dict:
-    return {"secs": int(s), "nsecs": int(round((s % 1) * 1e9))}
+    return {"secs": int(s), "nsecs": round((s % 1) * 1e9)}
 
 
 class MovoRobot:
@@ -103,7 +111,7 @@ class MovoRobot:
         self.ros = None
 
     # --- connection ------------------------------------------------------------------------
-    def connect(self) -> MovoRobot:
+    def connect(self) -> Self:
         s = self.s
         self.ros = roslibpy.Ros(self.url, transport=s.transport)
         try:
@@ -194,7 +202,7 @@ class MovoRobot:
     def _shutdown_transport(self) -> None:
         self.ros.terminate()  # stops roslibpy's event loop: no reconnect attempts after this
 
-    def __enter__(self) -> MovoRobot:
+    def __enter__(self) -> Self:
         return self.connect()
 
     def __exit__(self, *exc) -> None:
@@ -372,7 +380,7 @@ class MovoRobot:
         if s.find_signal == "speech":
             self.speech.publish(roslibpy.Message({"data": s.speech_text.format(ids=ids)}))
         elif s.find_signal == "nod":
-            torso, pan, tilt = self._joint_state() or (0.0, 0.0, 0.0)
+            _, pan, tilt = self._joint_state() or (0.0, 0.0, 0.0)
             for t in (tilt + s.nod_rad * s.kinematics.tilt_sign, tilt):  # look down, then back
                 g = self._send(self.head, self._trajectory([s.pan_joint, s.tilt_joint], [pan, t], s.nod_rad / s.head_speed))
                 self._wait_all([(g, "nod", s.joint_timeout_s)])

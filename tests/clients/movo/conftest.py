@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+import yaml
 from movo_fake import FakeRosbridge
 
 from genmos.server.app import ServerSettings, create_server
@@ -16,14 +17,13 @@ view_graph: {num_nodes: 6, sep: 0.5, num_candidates: 100, reach_min: [0.0, -1.4,
 planner: {type: pouct, num_sims: 60, max_depth: 4}
 seed: 1
 """
-MOVO_SECTION = """
-movo:
-  robot_id: movo-test
-  detection_labels: {"7": cat}
-  detection_timeout_s: 1.0
-  connect_timeout_s: 5
-  stop_reconnect_timeout_s: 6
-"""
+MOVO_SECTION = {
+    "robot_id": "movo-test",
+    "detection_labels": {"7": "cat"},
+    "detection_timeout_s": 1.0,
+    "connect_timeout_s": 5,
+    "stop_reconnect_timeout_s": 6,
+}
 
 
 @pytest.fixture(scope="session")
@@ -47,8 +47,9 @@ def fake():
 
 @pytest.fixture()
 def config_file(tmp_path):
-    def write(extra: str = "") -> str:
+    """write(**overrides) -> path of an agent config + ``movo:`` section (overrides replace keys)."""
+    def write(**overrides) -> str:
         path = tmp_path / "movo.yaml"
-        path.write_text(AGENT_YAML + MOVO_SECTION + extra)
+        path.write_text(AGENT_YAML + yaml.safe_dump({"movo": {**MOVO_SECTION, **overrides}}))
         return str(path)
     return write

@@ -27,6 +27,7 @@ import time
 import numpy as np
 from scipy.spatial.transform import Rotation
 from websockets.asyncio.server import serve
+from websockets.exceptions import ConnectionClosed
 
 PI = 3.14159  # as in movo_description's xacro
 TARGET_CLASS_ID = 7
@@ -178,7 +179,9 @@ class FakeRosbridge:
         self.twists: list[dict] = []
         self.speech: list[str] = []
         self.connections = 0
-        self.ops: list[str] = []
+        self.closed_uncleanly = 0
+        self.ops: list[tuple] = []  # (connection number, op, topic)
+        self.errors: list[str] = []
         self._status: dict[str, dict[str, tuple[int, str]]] = {a: {} for a in actions}
         self._conn_objs: dict[int, dict] = {}
         self._loop = asyncio.new_event_loop()
@@ -212,7 +215,7 @@ class FakeRosbridge:
             self._server.close()
             try:
                 await asyncio.wait_for(self._server.wait_closed(), 2.0)
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 pass
             rest = [t for t in asyncio.all_tasks() if t is not asyncio.current_task()]
             for t in rest:
@@ -232,16 +235,31 @@ class FakeRosbridge:
                 traceback.print_exc()
 
     async def _handle(self, ws):
-        conn = {"ws": ws, "subs": {}, "last": {}}
+        conn = {"ws": ws, "subs": {}, "last": {}, "out": asyncio.Queue()}
         self.connections += 1
         self._conn_objs[id(conn)] = conn
+        writer = asyncio.ensure_future(self._writer(conn))
         try:
             async for raw in ws:
-                await self._on_message(conn, json.loads(raw))
-        except Exception:  # noqa: BLE001 - a dropped client
-            pass
+                try:
+                    await self._on_message(conn, json.loads(raw))
+                except Exception as e:  # noqa: BLE001 - recorded; the tests check there are none
+                    self.errors.append(f"{type(e).__name__}: {e} in {raw[:200]}")
+        except ConnectionClosed:  # a dropped client
+            self.closed_uncleanly += 1
         finally:
             self._conn_objs.pop(id(conn), None)
+            writer.cancel()
+
+    @staticmethod
+    async def _writer(conn):
+        """Send this connection's outgoing frames in order; incoming ops never wait on the network."""
+        while True:
+            frame = await conn["out"].get()
+            try:
+                await conn["ws"].send(frame)
+            except Exception:  # noqa: BLE001 - connection closing
+                return
 
     async def _send(self, conn, topic, msg):
         rate = conn["subs"].get(topic)
@@ -250,11 +268,10 @@ class FakeRosbridge:
         now = time.monotonic()
         if rate and now - conn["last"].get(topic, 0.0) < rate / 1000.0:
             return
+        if topic == "/kinect2/sd/points" and conn["out"].qsize() > 4:
+            return  # a slow reader: drop clouds, as rosbridge's queue_length does
         conn["last"][topic] = now
-        try:
-            await conn["ws"].send(json.dumps({"op": "publish", "topic": topic, "msg": msg}))
-        except Exception:  # noqa: BLE001 - connection closing
-            pass
+        conn["out"].put_nowait(json.dumps({"op": "publish", "topic": topic, "msg": msg}))
 
     async def _broadcast(self, topic, msg_fn):
         conns = [c for c in list(self._conn_objs.values()) if topic in c["subs"]]
@@ -267,7 +284,7 @@ class FakeRosbridge:
     # --- rosbridge ops -------------------------------------------------------------------------
     async def _on_message(self, conn, m):
         op = m.get("op")
-        self.ops.append(op)
+        self.ops.append((self.connections, op, m.get("topic", "")))
         if op == "subscribe":
             conn["subs"][m["topic"]] = int(m.get("throttle_rate") or 0)
             if m["topic"] == "/tf_static":  # latched
@@ -283,10 +300,10 @@ class FakeRosbridge:
                 values, ok = {"topics": sorted(TOPIC_TYPES), "types": [TOPIC_TYPES[t] for t in sorted(TOPIC_TYPES)]}, True
             else:
                 values, ok = f"Service {m['service']} does not exist", False
-            await conn["ws"].send(json.dumps({"op": "service_response", "service": m["service"], "id": m.get("id"),
+            conn["out"].put_nowait(json.dumps({"op": "service_response", "service": m["service"], "id": m.get("id"),
                                               "values": values, "result": ok}))
         else:
-            await conn["ws"].send(json.dumps({"op": "status", "level": "error", "id": m.get("id"),
+            conn["out"].put_nowait(json.dumps({"op": "status", "level": "error", "id": m.get("id"),
                                               "msg": f"Unknown operation: {op}"}))
 
     async def _on_publish(self, conn, topic, msg):

@@ -8,7 +8,6 @@ import struct
 
 import numpy as np
 import pytest
-
 from genmos_clients.movo.cloud import CloudFormatError, crop_to_box, decode_points
 
 _FMT = {7: "f", 8: "d", 5: "i", 2: "B", 4: "H"}

@@ -8,10 +8,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-import grpc
 import pytest
 
 from genmos.client.client import GenMOSClient
+from genmos.client.errors import NotFoundError
 
 SCRIPT = Path(sys.executable).with_name("genmos-movo")
 
@@ -19,7 +19,7 @@ SCRIPT = Path(sys.executable).with_name("genmos-movo")
 def run(config: str, url: str, server: str, *extra: str, timeout=120) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     return subprocess.run([str(SCRIPT), "--config", config, "--rosbridge", url, "--server", server,
-                           "--max-steps", "12", *extra], capture_output=True, text=True, timeout=timeout, env=env)
+                           "--max-steps", "12", *extra], capture_output=True, text=True, timeout=timeout, env=env, check=False)
 
 
 def result(proc) -> dict:
@@ -40,3 +40,49 @@ def test_genmos_movo_finds_the_cat(fake, config_file, server_address):
         "/movo/head_controller/follow_joint_trajectory"])
     assert fake.speech and "cat" in fake.speech[-1]  # the Find was spoken
     assert fake.twists  # stopped at the end
+
+
+def test_an_aborted_move_base_goal_is_replanned(fake, config_file, server_address):
+    fake.abort_base_goals = 1
+    proc = run(config_file(), fake.url, server_address)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert result(proc)["success"]
+    assert "move_base goal ended ABORTED" in proc.stderr
+    assert "-> FAILED" in proc.stderr and "-> ok" in proc.stderr  # reported aborted, then the search went on
+    assert len(fake.goals["/movo_move_base"]) >= 2
+
+
+def test_a_dropped_connection_stops_the_search_and_the_robot(fake, config_file, server_address):
+    fake.drop_on_base_goal = 2
+    proc = run(config_file(), fake.url, server_address, "--keep-agent")
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    assert "rosbridge connection to ws://127.0.0.1" in proc.stderr and "lost" in proc.stderr
+    assert "the robot failed" in proc.stderr
+    assert result(proc)["reason"] == "robot_failed"
+    # after roslibpy reconnected, stop() reached the robot: the dangling base goal cancelled, a zero twist
+    assert fake.connections == 2 and not fake.errors, fake.errors
+    assert any(a == "/movo_move_base" for a, _ in fake.cancels)
+    assert fake.twists and fake.twists[-1]["linear"] == {"x": 0.0, "y": 0.0, "z": 0.0}, proc.stderr[-3000:]
+    # the server kept the agent, and it is usable
+    with GenMOSClient(server_address) as client:
+        belief = client.get_robot_belief("movo-test")
+        assert belief.state and len(belief.graph_nodes) > 0
+        client.delete_agent("movo-test")
+
+
+def test_an_unreachable_rosbridge_exits_2_with_a_clear_message(config_file, server_address):
+    proc = run(config_file(connect_timeout_s=1), "ws://127.0.0.1:9", server_address)
+    assert proc.returncode == 2
+    assert "cannot reach rosbridge at ws://127.0.0.1:9 within" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("argv_url, extra, match", [
+    ("http://robot:9090", {}, "must be a websocket URL"),
+    ("ws://127.0.0.1:9", {"cloud_topc": "/x"}, "unknown key(s) in movo: cloud_topc"),
+])
+def test_bad_arguments_and_settings_exit_2(config_file, server_address, argv_url, extra, match):
+    proc = run(config_file(**extra), argv_url, server_address)
+    assert proc.returncode == 2 and match in proc.stderr
+    with GenMOSClient(server_address) as client, pytest.raises(NotFoundError):
+        client.get_robot_belief("movo-test")  # nothing was left on the server

@@ -6,12 +6,12 @@ import logging
 
 import numpy as np
 import pytest
+from genmos_clients.movo.detections import best_hypothesis, to_world
+from genmos_clients.movo.tf import TFBuffer, TransformError, matrix_to_pose, transform_points
 from movo_fake import SimMovo, tf_msg
 from scipy.spatial.transform import Rotation
 
 from genmos.client.geometry import optical_to_camera, quat_to_matrix
-from genmos_clients.movo.detections import best_hypothesis, to_world
-from genmos_clients.movo.tf import TFBuffer, TransformError, matrix_to_pose, transform_points
 
 
 def random_tf(rng) -> np.ndarray:

@@ -7,12 +7,12 @@ import math
 
 import numpy as np
 import pytest
+from genmos_clients.movo import kinematics
+from genmos_clients.movo.settings import Kinematics, MovoSettings, SettingsError
 from movo_fake import SimMovo
 
 from genmos.client.geometry import camera_to_optical, look_at, quat_to_matrix, yaw_pitch_from_quat
 from genmos.client.types import Pose
-from genmos_clients.movo import kinematics
-from genmos_clients.movo.settings import Kinematics, MovoSettings, SettingsError
 
 K = MovoSettings().kinematics
 

@@ -7,12 +7,12 @@ import time
 
 import numpy as np
 import pytest
+from genmos_clients.movo.robot import MovoRobot, RosbridgeUnreachable
+from genmos_clients.movo.settings import MovoSettings
 from movo_fake import HEAD, MOVE_BASE, TORSO, FakeRosbridge
 
 from genmos.client.geometry import camera_to_optical, look_at, quat_to_matrix
 from genmos.client.types import Find, MoveViewpoint
-from genmos_clients.movo.robot import MovoRobot, RosbridgeUnreachable
-from genmos_clients.movo.settings import MovoSettings
 
 REGION = ([1.4, 0.0, 0.8], [3.2, 3.2, 1.6])
 

@@ -153,9 +153,22 @@ class MovoRobot:
         if s.find_signal == "speech":
             self.speech = roslibpy.Topic(self.ros, s.speech_topic, "std_msgs/String")
             self.speech.advertise()
+        self._warn_missing_topics()
         self.base = self._action_client(s.move_base_action, "move_base_msgs/MoveBaseAction")
         self.torso = self._action_client(s.torso_action, "control_msgs/FollowJointTrajectoryAction")
         self.head = self._action_client(s.head_action, "control_msgs/FollowJointTrajectoryAction")
+
+    def _warn_missing_topics(self) -> None:
+        """Warn about input topics nobody publishes (asks rosapi, which rosbridge's launch file starts)."""
+        try:
+            known = set(self.ros.get_topics())
+        except Exception as e:  # noqa: BLE001 - rosapi is optional; the subscriptions still work
+            log.debug("rosapi topic list unavailable: %s", e)
+            return
+        for t in self._topics:
+            if t.name not in known and t.name != self.s.tf_static_topic:
+                log.warning("topic %s (%s) is not published on the robot (rosapi/topics): check the "
+                            "movo: section of the config", t.name, t.message_type)
 
     def _action_client(self, name: str, action_type: str) -> ActionClient:
         try:

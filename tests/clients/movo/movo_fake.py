@@ -174,6 +174,7 @@ class FakeRosbridge:
         self.drop_on_base_goal = None
         self.ghost = False
         self.hang_base_goals = False
+        self.unpublished: set[str] = set()  # topics /rosapi/topics leaves out
         self.goals: dict[str, list[dict]] = {a: [] for a in (MOVE_BASE, TORSO, HEAD)}
         self.cancels: list[tuple[str, str]] = []
         self.twists: list[dict] = []
@@ -297,7 +298,8 @@ class FakeRosbridge:
             await self._on_publish(conn, m["topic"], m["msg"])
         elif op == "call_service":
             if m["service"] == "/rosapi/topics":
-                values, ok = {"topics": sorted(TOPIC_TYPES), "types": [TOPIC_TYPES[t] for t in sorted(TOPIC_TYPES)]}, True
+                names = sorted(TOPIC_TYPES.keys() - self.unpublished)
+                values, ok = {"topics": names, "types": [TOPIC_TYPES[t] for t in names]}, True
             else:
                 values, ok = f"Service {m['service']} does not exist", False
             conn["out"].put_nowait(json.dumps({"op": "service_response", "service": m["service"], "id": m.get("id"),

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -26,8 +28,9 @@ def result(proc) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def test_genmos_movo_finds_the_cat(fake, config_file, server_address):
-    proc = run(config_file(), fake.url, server_address)
+@pytest.mark.parametrize("transport", ["asyncio", "twisted"])
+def test_genmos_movo_finds_the_cat(fake, config_file, server_address, transport):
+    proc = run(config_file(transport=transport), fake.url, server_address)
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = result(proc)
     assert out["success"] and out["found"] == ["cat"] and out["reason"] == "all_found"
@@ -86,3 +89,23 @@ def test_bad_arguments_and_settings_exit_2(config_file, server_address, argv_url
     assert proc.returncode == 2 and match in proc.stderr
     with GenMOSClient(server_address) as client, pytest.raises(NotFoundError):
         client.get_robot_belief("movo-test")  # nothing was left on the server
+
+
+def test_ctrl_c_mid_move_stops_the_robot_and_exits_130(fake, config_file, server_address):
+    fake.hang_base_goals = True  # the first base goal never ends: the client waits in move_to
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([str(SCRIPT), "--config", config_file(), "--rosbridge", fake.url, "--server",
+                             server_address], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        deadline = time.monotonic() + 60
+        while not fake.goals["/movo_move_base"] and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert fake.goals["/movo_move_base"], "the client never sent a base goal"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err[-3000:]
+    assert "interrupted; the robot was stopped" in err
+    assert any(a == "/movo_move_base" for a, _ in fake.cancels)  # the hanging goal was cancelled
+    assert fake.twists

@@ -153,3 +153,12 @@ def test_an_unreachable_rosbridge_is_a_clear_error():
     r = MovoRobot(MovoSettings.from_dict({"connect_timeout_s": 0.5}), "ws://127.0.0.1:9")
     with pytest.raises(RosbridgeUnreachable, match="cannot reach rosbridge at ws://127.0.0.1:9 within 0.5 s"):
         r.connect()
+
+
+def test_unpublished_topics_are_named_at_connect_and_observe_can_send_a_cloud(fake, caplog):
+    fake.unpublished = {"/genmos/detections"}
+    with caplog.at_level(logging.WARNING, logger="genmos_clients.movo"), robot(fake, observe_cloud=True) as r:
+        assert "topic /genmos/detections (vision_msgs/Detection3DArray) is not published" in caplog.text
+        assert "/kinect2/sd/points" not in caplog.text
+        obs = r.observe()
+        assert obs.cloud is not None and obs.cloud.dtype == np.float32 and len(obs.cloud) > 500

@@ -60,6 +60,7 @@ movo:
   head_action: /movo/head_controller/follow_joint_trajectory
   pan_joint: pan_joint
   tilt_joint: tilt_joint
+  joint_states_topic: /joint_states  # sensor_msgs/JointState: where the torso and head start from
   torso_speed: 0.05                  # m/s, sets the trajectory duration
   head_speed: 0.5                    # rad/s
   base_timeout_s: 120

@@ -104,6 +104,8 @@ class MovoRobot:
         self._clouds = _Latest()
         self._detections = _Latest()
         self._poses = _Latest()
+        self._joint_msgs = _Latest()
+        self._joints_seen = 0  # joint state messages older than the last move
         self._lost = threading.Event()
         self._closing = False
         self._active: list[Goal] = []
@@ -147,6 +149,8 @@ class MovoRobot:
         sub(s.detections_topic, "vision_msgs/Detection3DArray", self._detections.put)
         if s.camera_pose_topic:
             sub(s.camera_pose_topic, "geometry_msgs/PoseStamped", self._poses.put)
+        if s.joint_states_topic:
+            sub(s.joint_states_topic, "sensor_msgs/JointState", self._joint_msgs.put, throttle_rate=200, queue_length=1)
         self.cmd_vel = roslibpy.Topic(self.ros, s.cmd_vel_topic, "geometry_msgs/Twist")
         self.cmd_vel.advertise()
         self.speech = None
@@ -348,7 +352,14 @@ class MovoRobot:
         return ok
 
     def _joint_state(self) -> tuple[float, float, float] | None:
-        """Current (torso, pan, tilt) from the last commanded values (None before the first move)."""
+        """Current (torso, pan, tilt): from a ``joint_states_topic`` message newer than the last
+        move that names all three, else the last commanded values (None before the first move)."""
+        msg = self._joint_msgs.msg
+        if msg is not None and self._joint_msgs.count > self._joints_seen:
+            pos = dict(zip(msg.get("name") or [], msg.get("position") or []))
+            names = (self.s.torso_joint, self.s.pan_joint, self.s.tilt_joint)
+            if all(n in pos for n in names):
+                return tuple(float(pos[n]) for n in names)
         return getattr(self, "_last_joints", None)
 
     def move_to(self, action: MoveViewpoint) -> bool:
@@ -359,7 +370,11 @@ class MovoRobot:
         log.info("move to node %d: base (%.2f, %.2f, yaw %.2f), torso %.3f m, pan %.2f, tilt %.2f rad; "
                  "camera at %s", action.node_id, q.base_x, q.base_y, q.base_yaw, q.torso, q.pan, q.tilt,
                  tuple(round(v, 3) for v in expected.position))
-        prev = self._joint_state() or (q.torso, q.pan, q.tilt)
+        prev = self._joint_state()
+        if prev is None:  # unknown start: time the trajectories for the longest possible motion
+            prev = (k.torso_limits[0] if q.torso - k.torso_limits[0] > k.torso_limits[1] - q.torso else k.torso_limits[1],
+                    k.pan_limits[0] if q.pan - k.pan_limits[0] > k.pan_limits[1] - q.pan else k.pan_limits[1],
+                    k.tilt_limits[0] if q.tilt - k.tilt_limits[0] > k.tilt_limits[1] - q.tilt else k.tilt_limits[1])
         base_goal = {"target_pose": {
             "header": {"seq": 0, "stamp": _stamp_now(), "frame_id": s.world_frame},
             "pose": {"position": {"x": q.base_x, "y": q.base_y, "z": 0.0},
@@ -375,6 +390,7 @@ class MovoRobot:
         if not self._wait_all(goals):
             return False
         self._last_joints = (q.torso, q.pan, q.tilt)
+        self._joints_seen = self._joint_msgs.count
         # the pose actually reached: TF after the motion (two fresh messages so every edge updated)
         n = self.tf.updates
         self.tf.wait_for_update(n + 1, s.tf_timeout_s)

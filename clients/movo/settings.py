@@ -77,6 +77,7 @@ class MovoSettings:
     head_action: str = "/movo/head_controller/follow_joint_trajectory"
     pan_joint: str = "pan_joint"
     tilt_joint: str = "tilt_joint"
+    joint_states_topic: str | None = "/joint_states"
     torso_speed: float = 0.05
     head_speed: float = 0.5
     base_timeout_s: float = 120.0

@@ -38,6 +38,7 @@ TOPIC_TYPES = {
     "/tf": "tf2_msgs/TFMessage", "/tf_static": "tf2_msgs/TFMessage",
     "/kinect2/sd/points": "sensor_msgs/PointCloud2", "/genmos/detections": "vision_msgs/Detection3DArray",
     CMD_VEL: "geometry_msgs/Twist", VOICE: "std_msgs/String", "/movo/camera_pose": "geometry_msgs/PoseStamped",
+    "/joint_states": "sensor_msgs/JointState",
 }
 
 
@@ -206,7 +207,8 @@ class FakeRosbridge:
                        asyncio.ensure_future(self._periodic(0.2, self._pub_status)),
                        asyncio.ensure_future(self._periodic(0.2, self._pub_detections)),
                        asyncio.ensure_future(self._periodic(0.25, self._pub_cloud)),
-                       asyncio.ensure_future(self._periodic(0.1, self._pub_pose))]
+                       asyncio.ensure_future(self._periodic(0.1, self._pub_pose)),
+                       asyncio.ensure_future(self._periodic(0.1, self._pub_joints))]
         self._ready.set()
 
     def close(self):
@@ -393,6 +395,12 @@ class FakeRosbridge:
                     "pose": {"position": dict(zip("xyz", map(float, m[:3, 3]))),
                              "orientation": dict(zip("xyzw", map(float, q)))}}
         await self._broadcast("/movo/camera_pose", msg)
+
+    async def _pub_joints(self):
+        await self._broadcast("/joint_states", lambda: {
+            "header": {"seq": 0, "stamp": stamp(), "frame_id": ""},
+            "name": ["linear_joint", "pan_joint", "tilt_joint", "right_shoulder_pan_joint"],
+            "position": [self.sim.torso, self.sim.pan, self.sim.tilt, 0.0], "velocity": [], "effort": []})
 
     async def _pub_cloud(self):
         await self._broadcast("/kinect2/sd/points", self.sim.cloud)

@@ -136,8 +136,11 @@ def test_nod_signal_and_declared_confirmation(fake):
         tilt = fake.sim.tilt
         n = len(fake.goals[HEAD])
         assert r.signal_find(Find("f", ("cat", "dog"))) == ["cat", "dog"]
-        down, back = (g["trajectory"]["points"][-1]["positions"][1] for g in fake.goals[HEAD][n:])
-        assert down == pytest.approx(tilt - 0.3) and back == pytest.approx(tilt)  # tilt_sign -1: down is negative
+        down, back = (g["trajectory"]["points"][-1] for g in fake.goals[HEAD][n:])
+        assert down["positions"][1] == pytest.approx(tilt - 0.3)  # tilt_sign -1: down is negative
+        assert back["positions"][1] == pytest.approx(tilt)
+        # durations from the joint states: 0.3 rad at 0.5 rad/s
+        assert down["time_from_start"]["secs"] + down["time_from_start"]["nsecs"] * 1e-9 == pytest.approx(0.6)
 
 
 def test_a_missing_action_server_is_named():
@@ -162,3 +165,22 @@ def test_unpublished_topics_are_named_at_connect_and_observe_can_send_a_cloud(fa
         assert "/kinect2/sd/points" not in caplog.text
         obs = r.observe()
         assert obs.cloud is not None and obs.cloud.dtype == np.float32 and len(obs.cloud) > 500
+
+
+def _seconds(point) -> float:
+    return point["time_from_start"]["secs"] + point["time_from_start"]["nsecs"] * 1e-9
+
+
+def test_trajectory_durations_come_from_the_joint_states_or_the_worst_case(fake):
+    goal = look_at((0.8, -0.3, 1.3), fake.sim.target)
+    fake.sim.torso = 0.1
+    with robot(fake) as r:  # /joint_states: torso starts at 0.1
+        assert r.move_to(move(goal))
+        torso_to = fake.goals[TORSO][-1]["trajectory"]["points"][-1]
+        assert _seconds(torso_to) == pytest.approx(abs(torso_to["positions"][0] - 0.1) / 0.05, abs=1e-6)
+    fake.sim.torso = 0.1
+    with robot(fake, joint_states_topic=None) as r:  # unknown start: as if from the farther limit
+        assert r.move_to(move(goal))
+        torso_to = fake.goals[TORSO][-1]["trajectory"]["points"][-1]
+        worst = max(torso_to["positions"][0], 0.472 - torso_to["positions"][0])
+        assert _seconds(torso_to) == pytest.approx(worst / 0.05, abs=1e-6)

@@ -66,6 +66,8 @@ movo:
   base_timeout_s: 120
   joint_timeout_s: 30
   turn_base_beyond_rad: 0.5          # pan the head for smaller turns, turn the base for larger
+  base_skip_m: 0.03                  # no move_base goal when the base is this close to its goal...
+  base_skip_rad: 0.03                # ...and this close in yaw (only the torso and head move)
   base_reach_min: null               # [x, y] world box the camera may be driven to (null: anywhere)
   base_reach_max: null
   cmd_vel_topic: /movo/manual_override/cmd_vel   # stop(): zero geometry_msgs/Twist here

@@ -19,6 +19,7 @@ the robot.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from typing import Self
@@ -254,12 +255,13 @@ class MovoRobot:
         pose = matrix_to_pose(m)
         return optical_to_camera(pose) if s.camera_frame_is_optical else pose
 
-    def _base_yaw(self) -> float:
+    def _base_pose(self) -> tuple[float, float, float] | None:
+        """(x, y, yaw) of ``base_frame`` in the world frame, or None if TF does not connect them."""
         try:
             m = self._lookup(self.s.world_frame, self.s.base_frame)
         except TransformError:
-            return 0.0
-        return float(np.arctan2(m[1, 0], m[0, 0]))
+            return None
+        return float(m[0, 3]), float(m[1, 3]), float(np.arctan2(m[1, 0], m[0, 0]))
 
     # --- perception ---------------------------------------------------------------------------
     def _fresh_cloud(self) -> np.ndarray:
@@ -365,7 +367,8 @@ class MovoRobot:
     def move_to(self, action: MoveViewpoint) -> bool:
         s, k = self.s, self.s.kinematics
         self._check("move_to")
-        q, expected = kinematics.solve(k, action.goal, self._base_yaw(), s.turn_base_beyond_rad,
+        base_now = self._base_pose()
+        q, expected = kinematics.solve(k, action.goal, base_now[2] if base_now else 0.0, s.turn_base_beyond_rad,
                                        s.base_reach_min, s.base_reach_max)
         log.info("move to node %d: base (%.2f, %.2f, yaw %.2f), torso %.3f m, pan %.2f, tilt %.2f rad; "
                  "camera at %s", action.node_id, q.base_x, q.base_y, q.base_yaw, q.torso, q.pan, q.tilt,
@@ -381,8 +384,10 @@ class MovoRobot:
                      "orientation": dict(zip("xyzw", quat_from_yaw_pitch(q.base_yaw, 0.0)))}}}
         t_torso = abs(q.torso - prev[0]) / s.torso_speed
         t_head = max(abs(q.pan - prev[1]), abs(q.tilt - prev[2])) / s.head_speed
-        goals = [
-            (self._send(self.base, base_goal), "move_base", s.base_timeout_s),
+        base_stays = base_now is not None and math.hypot(q.base_x - base_now[0], q.base_y - base_now[1]) <= \
+            s.base_skip_m and abs(kinematics.wrap(q.base_yaw - base_now[2])) <= s.base_skip_rad
+        goals = [] if base_stays else [(self._send(self.base, base_goal), "move_base", s.base_timeout_s)]
+        goals += [
             (self._send(self.torso, self._trajectory([s.torso_joint], [q.torso], t_torso)), "torso", s.joint_timeout_s),
             (self._send(self.head, self._trajectory([s.pan_joint, s.tilt_joint], [q.pan, q.tilt], t_head)),
              "head", s.joint_timeout_s),

@@ -83,6 +83,8 @@ class MovoSettings:
     base_timeout_s: float = 120.0
     joint_timeout_s: float = 30.0
     turn_base_beyond_rad: float = 0.5
+    base_skip_m: float = 0.03
+    base_skip_rad: float = 0.03
     base_reach_min: tuple[float, float] | None = None
     base_reach_max: tuple[float, float] | None = None
     cmd_vel_topic: str = "/movo/manual_override/cmd_vel"

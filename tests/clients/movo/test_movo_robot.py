@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+from genmos_clients.movo import kinematics
 from genmos_clients.movo.robot import MovoRobot, RosbridgeUnreachable
 from genmos_clients.movo.settings import MovoSettings
 from movo_fake import HEAD, MOVE_BASE, TORSO, FakeRosbridge
@@ -70,6 +71,15 @@ def test_pose_cloud_move_observe_find_and_stop(fake):
         r.stop()
         assert wait_for(lambda: fake.twists)
         assert fake.twists[-1] == {"linear": {"x": 0.0, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": 0.0}}
+
+
+def test_a_view_from_where_the_base_stands_moves_only_torso_and_head(fake):
+    with robot(fake) as r:
+        # a view the torso and head give from the base's current pose (0, 0, 0)
+        goal = kinematics.forward(r.s.kinematics, kinematics.JointGoal(0.0, 0.0, 0.0, 0.2, -0.3, -0.2))
+        assert r.move_to(move(goal))
+        assert fake.goals[MOVE_BASE] == [] and len(fake.goals[TORSO]) == 1 and len(fake.goals[HEAD]) == 1
+        np.testing.assert_allclose(r.camera_pose().position, goal.position, atol=1e-4)
 
 
 def test_an_unreachable_height_is_reached_as_closely_as_the_torso_allows(fake):

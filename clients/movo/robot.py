@@ -83,11 +83,6 @@ class _Latest:
             return self.msg
 
 
-def _stamp_now() -> dict:
-    t = time.time()
-    return {"secs": int(t), "nsecs": int((t % 1) * 1e9)}
-
-
 def _duration(s: float) -> dict:
     return {"secs": int(s), "nsecs": round((s % 1) * 1e9)}
 
@@ -379,7 +374,9 @@ class MovoRobot:
                     k.pan_limits[0] if q.pan - k.pan_limits[0] > k.pan_limits[1] - q.pan else k.pan_limits[1],
                     k.tilt_limits[0] if q.tilt - k.tilt_limits[0] > k.tilt_limits[1] - q.tilt else k.tilt_limits[1])
         base_goal = {"target_pose": {
-            "header": {"seq": 0, "stamp": _stamp_now(), "frame_id": s.world_frame},
+            # stamp 0: "the latest transform", so a clock offset between this machine and the robot
+            # cannot make move_base's TF lookup extrapolate
+            "header": {"seq": 0, "stamp": {"secs": 0, "nsecs": 0}, "frame_id": s.world_frame},
             "pose": {"position": {"x": q.base_x, "y": q.base_y, "z": 0.0},
                      "orientation": dict(zip("xyzw", quat_from_yaw_pitch(q.base_yaw, 0.0)))}}}
         t_torso = abs(q.torso - prev[0]) / s.torso_speed
@@ -435,6 +432,7 @@ class MovoRobot:
         if not self.ros.is_connected:
             log.error("stop: rosbridge at %s is unreachable; the cancel and zero twist could not be "
                       "sent. Stop the robot with its runstop.", self.url)
+            return
         for goal in self._active:
             goal.cancel()
         self._active = []

@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 from genmos_clients.movo import kinematics
-from genmos_clients.movo.robot import MovoRobot, RosbridgeUnreachable
+from genmos_clients.movo.robot import MovoRobot, RosbridgeConnectionLost, RosbridgeUnreachable
 from genmos_clients.movo.settings import MovoSettings
 from movo_fake import HEAD, MOVE_BASE, TORSO, FakeRosbridge
 
@@ -194,3 +194,21 @@ def test_trajectory_durations_come_from_the_joint_states_or_the_worst_case(fake)
         torso_to = fake.goals[TORSO][-1]["trajectory"]["points"][-1]
         worst = max(torso_to["positions"][0], 0.472 - torso_to["positions"][0])
         assert _seconds(torso_to) == pytest.approx(worst / 0.05, abs=1e-6)
+
+
+def test_rosbridge_gone_for_good_fails_calls_and_stop_says_so(caplog):
+    fake = FakeRosbridge()
+    r = robot(fake, stop_reconnect_timeout_s=0.5).connect()
+    try:
+        r.camera_pose()
+        fake.close()  # rosbridge goes away and stays away
+        assert wait_for(lambda: not r._alive())
+        with pytest.raises(RosbridgeConnectionLost, match="lost"):
+            r.camera_pose()
+        with pytest.raises(RosbridgeConnectionLost):
+            r.move_to(move(look_at((1.0, 0.5, 1.3), (2.0, 0.5, 1.0))))
+        with caplog.at_level(logging.ERROR, logger="genmos_clients.movo"):
+            r.stop()
+        assert "stop: rosbridge at ws://127.0.0.1" in caplog.text and "runstop" in caplog.text
+    finally:
+        r.close()

@@ -202,7 +202,7 @@ def test_rosbridge_gone_for_good_fails_calls_and_stop_says_so(caplog):
     try:
         r.camera_pose()
         fake.close()  # rosbridge goes away and stays away
-        assert wait_for(lambda: not r._alive())
+        assert wait_for(lambda: not r.conn.alive())
         with pytest.raises(RosbridgeConnectionLost, match="lost"):
             r.camera_pose()
         with pytest.raises(RosbridgeConnectionLost):

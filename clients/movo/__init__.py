@@ -1,8 +1,9 @@
 """GenMOS client for the Kinova MOVO (ROS 1) through rosbridge with roslibpy.
 
-Modules: ``settings`` (the config's ``movo:`` section), ``tf`` (a TF buffer fed by
-/tf and /tf_static), ``cloud`` (PointCloud2 decoding), ``detections``
-(Detection3DArray -> world detections), ``kinematics`` (base + torso + pan/tilt <->
-Kinect pose), ``robot`` (:class:`~genmos_clients.movo.robot.MovoRobot`, the Robot
-protocol over rosbridge) and ``main`` (the ``genmos-movo`` command).
+Modules: ``settings`` (the config's ``movo:`` section), ``connection`` (the rosbridge
+websocket), ``tf`` (a TF buffer fed by /tf and /tf_static), ``cloud`` (PointCloud2
+decoding), ``detections`` (Detection3DArray -> world detections), ``kinematics`` (base +
+torso + pan/tilt <-> Kinect pose), ``motion`` (MoveBase, trajectories, stop), ``robot``
+(:class:`~genmos_clients.movo.robot.MovoRobot`, the Robot protocol) and ``main`` (the
+``genmos-movo`` command).
 """

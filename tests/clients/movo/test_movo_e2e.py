@@ -1,16 +1,24 @@
-"""End to end: the installed ``genmos-movo`` script + the fake rosbridge MOVO + a real GenMOS server."""
+"""End to end: ``genmos-movo`` + the fake rosbridge MOVO + a real GenMOS server.
+
+The installed console script runs as a subprocess for the search itself, the Twisted
+transport (txaio binds one framework per process) and Ctrl-C; the failure paths call the
+same ``main()`` in process (no interpreter start-up per test).
+"""
 
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
+from genmos_clients.movo.main import main
 
 from genmos.client.client import GenMOSClient
 from genmos.client.errors import NotFoundError
@@ -22,6 +30,14 @@ def run(config: str, url: str, server: str, *extra: str, timeout=120) -> subproc
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     return subprocess.run([str(SCRIPT), "--config", config, "--rosbridge", url, "--server", server,
                            "--max-steps", "12", *extra], capture_output=True, text=True, timeout=timeout, env=env, check=False)
+
+
+def run_main(capsys, caplog, config: str, url: str, server: str, *extra: str) -> SimpleNamespace:
+    """``main(argv)`` in this process; ``stderr`` holds what it printed and logged."""
+    with caplog.at_level(logging.INFO):
+        code = main(["--config", config, "--rosbridge", url, "--server", server, "--max-steps", "12", *extra])
+    cap = capsys.readouterr()
+    return SimpleNamespace(returncode=code, stdout=cap.out, stderr=cap.err + caplog.text)
 
 
 def result(proc) -> dict:
@@ -45,9 +61,9 @@ def test_genmos_movo_finds_the_cat(fake, config_file, server_address, transport)
     assert fake.twists  # stopped at the end
 
 
-def test_an_aborted_move_base_goal_is_replanned(fake, config_file, server_address):
+def test_an_aborted_move_base_goal_is_replanned(fake, config_file, server_address, capsys, caplog):
     fake.abort_base_goals = 1
-    proc = run(config_file(), fake.url, server_address)
+    proc = run_main(capsys, caplog, config_file(), fake.url, server_address)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert result(proc)["success"]
     assert "move_base goal ended ABORTED" in proc.stderr
@@ -55,9 +71,9 @@ def test_an_aborted_move_base_goal_is_replanned(fake, config_file, server_addres
     assert len(fake.goals["/movo_move_base"]) >= 2
 
 
-def test_a_dropped_connection_stops_the_search_and_the_robot(fake, config_file, server_address):
+def test_a_dropped_connection_stops_the_search_and_the_robot(fake, config_file, server_address, capsys, caplog):
     fake.drop_on_base_goal = 2
-    proc = run(config_file(), fake.url, server_address, "--keep-agent")
+    proc = run_main(capsys, caplog, config_file(), fake.url, server_address, "--keep-agent")
     assert proc.returncode == 2, proc.stderr[-3000:]
     assert "rosbridge connection to ws://127.0.0.1" in proc.stderr and "lost" in proc.stderr
     assert "the robot failed" in proc.stderr
@@ -73,22 +89,24 @@ def test_a_dropped_connection_stops_the_search_and_the_robot(fake, config_file, 
         client.delete_agent("movo-test")
 
 
-def test_an_unreachable_rosbridge_exits_2_with_a_clear_message(config_file, server_address):
-    proc = run(config_file(connect_timeout_s=1), "ws://127.0.0.1:9", server_address)
+def test_an_unreachable_rosbridge_exits_2_with_a_clear_message(config_file, server_address, capsys, caplog):
+    proc = run_main(capsys, caplog, config_file(connect_timeout_s=1), "ws://127.0.0.1:9", server_address)
     assert proc.returncode == 2
     assert "cannot reach rosbridge at ws://127.0.0.1:9 within" in proc.stderr
     assert "Traceback" not in proc.stderr
 
 
-@pytest.mark.parametrize("argv_url, extra, match", [
-    ("http://robot:9090", {}, "must be a websocket URL"),
-    ("ws://127.0.0.1:9", {"cloud_topc": "/x"}, "unknown key(s) in movo: cloud_topc"),
-])
-def test_bad_arguments_and_settings_exit_2(config_file, server_address, argv_url, extra, match):
-    proc = run(config_file(**extra), argv_url, server_address)
-    assert proc.returncode == 2 and match in proc.stderr
+def test_a_bad_rosbridge_url_is_refused_by_the_parser(config_file, server_address, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--config", config_file(), "--rosbridge", "http://robot:9090", "--server", server_address])
+    assert e.value.code == 2 and "must be a websocket URL like ws://HOST:9090" in capsys.readouterr().err
+
+
+def test_bad_settings_exit_2_and_leave_nothing_on_the_server(config_file, server_address, capsys, caplog):
+    proc = run_main(capsys, caplog, config_file(cloud_topc="/x"), "ws://127.0.0.1:9", server_address)
+    assert proc.returncode == 2 and "unknown key(s) in movo: cloud_topc" in proc.stderr
     with GenMOSClient(server_address) as client, pytest.raises(NotFoundError):
-        client.get_robot_belief("movo-test")  # nothing was left on the server
+        client.get_robot_belief("movo-test")
 
 
 def test_ctrl_c_mid_move_stops_the_robot_and_exits_130(fake, config_file, server_address):

@@ -9,13 +9,16 @@ Frame names are compared without a leading ``/`` (tf1 style).
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 
 import numpy as np
 
-from genmos.client.geometry import matrix_to_quat
+from genmos.client.geometry import matrix_to_quat, quat_to_matrix
 from genmos.client.types import Pose
+
+log = logging.getLogger("genmos_clients.movo")
 
 
 class TransformError(LookupError):
@@ -26,26 +29,11 @@ def strip_frame(name: str) -> str:
     return str(name).lstrip("/")
 
 
-def quats_to_matrices(q: np.ndarray) -> np.ndarray:
-    """(N, 4) quaternions (x, y, z, w), normalized here, -> (N, 3, 3) rotation matrices."""
-    q = np.asarray(q, dtype=np.float64)
-    n = np.linalg.norm(q, axis=1, keepdims=True)
-    if np.any(~np.isfinite(n)) or np.any(n < 1e-9):
-        raise ValueError("a TF rotation is not a valid quaternion")
-    x, y, z, w = (q / n).T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
-    ], axis=1)
-
-
 def transforms_to_matrices(transforms: list[dict]) -> np.ndarray:
-    """geometry_msgs/Transform dicts -> (N, 4, 4) homogeneous matrices (one vectorized pass)."""
+    """geometry_msgs/Transform dicts -> (N, 4, 4) homogeneous matrices; ValueError on a non-unit rotation."""
     t = np.array([[tr["translation"][k] for k in "xyz"] for tr in transforms], dtype=np.float64).reshape(-1, 3)
-    q = np.array([[tr["rotation"][k] for k in "xyzw"] for tr in transforms], dtype=np.float64).reshape(-1, 4)
     m = np.zeros((len(transforms), 4, 4))
-    m[:, :3, :3] = quats_to_matrices(q)
+    m[:, :3, :3] = [quat_to_matrix([tr["rotation"][k] for k in "xyzw"]) for tr in transforms]
     m[:, :3, 3] = t
     m[:, 3, 3] = 1.0
     return m
@@ -80,13 +68,14 @@ class TFBuffer:
         return self._updates
 
     def ingest(self, message: dict) -> None:
-        """Add a tf2_msgs/TFMessage dict; transforms with bad quaternions are skipped as a whole message."""
+        """Add a tf2_msgs/TFMessage dict; a message with a malformed transform is skipped whole, with a warning."""
         items = message.get("transforms") or []
         if not items:
             return
         try:
             mats = transforms_to_matrices([it["transform"] for it in items])
-        except (KeyError, TypeError, ValueError):
+        except (KeyError, TypeError, ValueError) as e:
+            log.warning("skipping a TFMessage (%s): %s", ", ".join(str(it.get("child_frame_id")) for it in items), e)
             return
         with self._cond:
             for it, m in zip(items, mats):

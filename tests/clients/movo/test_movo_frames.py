@@ -55,6 +55,16 @@ def test_unconnected_frames_raise_with_the_roots_named():
     assert tf.can_transform("odom", "map") and not tf.can_transform("map", "ghost")
 
 
+def test_a_malformed_tf_message_is_skipped_with_a_warning(caplog):
+    tf = TFBuffer()
+    bad = tf_msg("map", "odom", np.eye(4), {"secs": 0, "nsecs": 0})
+    bad["transform"]["rotation"] = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 2.0}
+    with caplog.at_level(logging.WARNING, logger="genmos_clients.movo"):
+        tf.ingest({"transforms": [bad]})
+    assert "skipping a TFMessage (odom)" in caplog.text and "norm" in caplog.text
+    assert not tf.can_transform("map", "odom") and tf.updates == 0
+
+
 def test_the_kinect_optical_frame_becomes_an_x_forward_camera():
     sim = SimMovo()
     sim.base, sim.torso, sim.pan, sim.tilt = [0.5, -0.2, 0.7], 0.2, 0.4, -0.3

@@ -53,6 +53,9 @@ movo:
   detection_timeout_s: 2             # wait this long for a fresh detection message
   detection_labels: {}               # vision_msgs class id -> object id, e.g. {"7": cat}
   min_score: 0.0
+  image_topics: {}                   # recorded by the loop, e.g. {color: /kinect2/qhd/image_color_rect,
+                                     #   depth: /kinect2/qhd/image_depth_rect} (sensor_msgs/Image)
+  image_throttle_ms: 1000
   # motion
   move_base_action: /movo_move_base  # MOVO's MoveBase server (plain navigation stacks: /move_base)
   torso_action: /movo/torso_controller/follow_joint_trajectory

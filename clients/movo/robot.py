@@ -31,6 +31,7 @@ from . import kinematics
 from .cloud import crop_to_box, decode_points
 from .connection import Connection, Latest, RosbridgeConnectionLost, RosbridgeUnreachable
 from .detections import to_world
+from .images import ImageFormatError, decode_image
 from .motion import Motion
 from .settings import MovoSettings
 from .tf import (
@@ -65,6 +66,7 @@ class MovoRobot:
         self._joints_seen = 0  # joint state messages older than the last move
         self._last_joints: tuple[float, float, float] | None = None
         self._crop = None
+        self._images: dict[str, Latest] = {}
 
     # --- connection ------------------------------------------------------------------------
     def connect(self) -> Self:
@@ -82,6 +84,10 @@ class MovoRobot:
             if s.joint_states_topic:
                 c.subscribe(s.joint_states_topic, "sensor_msgs/JointState", self._joint_msgs.put,
                             throttle_rate=200, queue_length=1)
+            for name, topic in s.image_topics.items():
+                self._images[name] = Latest()
+                c.subscribe(topic, "sensor_msgs/Image", self._images[name].put,
+                            throttle_rate=s.image_throttle_ms, queue_length=1)
             if s.find_signal == "speech":
                 self.speech = c.publisher(s.speech_topic, "std_msgs/String")
             c.warn_missing_topics(ignore={s.tf_static_topic})
@@ -170,6 +176,19 @@ class MovoRobot:
                      s.detection_timeout_s)
             return ()
         return to_world(msg, self.tf, s.world_frame, s.detection_labels, s.min_score)
+
+    def camera_images(self) -> dict[str, np.ndarray]:
+        """The latest image of each ``image_topics`` entry received so far (name -> RGB uint8
+        HxWx3 or depth float32 HxW m); an undecodable image is left out with a warning."""
+        out = {}
+        for name, latest in self._images.items():
+            if latest.msg is None:
+                continue
+            try:
+                out[name] = decode_image(latest.msg)
+            except (ImageFormatError, KeyError) as e:
+                log.warning("image %r from %s: %s", name, self.s.image_topics[name], e)
+        return out
 
     def observe(self) -> Observation:
         dets = self._fresh_detections()

@@ -70,6 +70,8 @@ class MovoSettings:
     detection_timeout_s: float = 2.0
     detection_labels: dict[str, str] = field(default_factory=dict)
     min_score: float = 0.0
+    image_topics: dict[str, str] = field(default_factory=dict)
+    image_throttle_ms: int = 1000
     # motion
     move_base_action: str = "/movo_move_base"
     torso_action: str = "/movo/torso_controller/follow_joint_trajectory"
@@ -152,9 +154,10 @@ def _convert(cls, data: dict, path: str) -> dict:
 
 
 def _coerce(key: str, value, default):
-    if key == "detection_labels":
+    if key in ("detection_labels", "image_topics"):
         if not isinstance(value, dict):
-            raise TypeError("must be a mapping of detector class id -> object id")
+            raise TypeError("must be a mapping" + (" of detector class id -> object id" if key == "detection_labels"
+                                                   else " of image name -> sensor_msgs/Image topic"))
         return {str(k): str(v) for k, v in value.items()}
     if value is None:
         return None

@@ -39,7 +39,12 @@ TOPIC_TYPES = {
     "/kinect2/sd/points": "sensor_msgs/PointCloud2", "/genmos/detections": "vision_msgs/Detection3DArray",
     CMD_VEL: "geometry_msgs/Twist", VOICE: "std_msgs/String", "/movo/camera_pose": "geometry_msgs/PoseStamped",
     "/joint_states": "sensor_msgs/JointState",
+    "/kinect2/qhd/image_color_rect": "sensor_msgs/Image", "/kinect2/qhd/image_depth_rect": "sensor_msgs/Image",
 }
+
+
+IMAGE_RGB = np.arange(6 * 8 * 3, dtype=np.uint8).reshape(6, 8, 3)  # the fake Kinect's color image
+IMAGE_DEPTH_MM = np.arange(6 * 8, dtype=np.uint16).reshape(6, 8) * 50  # and depth (0 = no reading)
 
 
 def T(xyz, rpy=(0.0, 0.0, 0.0)) -> np.ndarray:
@@ -208,7 +213,8 @@ class FakeRosbridge:
                        asyncio.ensure_future(self._periodic(0.2, self._pub_detections)),
                        asyncio.ensure_future(self._periodic(0.25, self._pub_cloud)),
                        asyncio.ensure_future(self._periodic(0.1, self._pub_pose)),
-                       asyncio.ensure_future(self._periodic(0.1, self._pub_joints))]
+                       asyncio.ensure_future(self._periodic(0.1, self._pub_joints)),
+                       asyncio.ensure_future(self._periodic(0.25, self._pub_images))]
         self._ready.set()
 
     def close(self):
@@ -401,6 +407,22 @@ class FakeRosbridge:
             "header": {"seq": 0, "stamp": stamp(), "frame_id": ""},
             "name": ["linear_joint", "pan_joint", "tilt_joint", "right_shoulder_pan_joint"],
             "position": [self.sim.torso, self.sim.pan, self.sim.tilt, 0.0], "velocity": [], "effort": []})
+
+    async def _pub_images(self):
+        def color():  # bgr8 with 4 bytes of row padding
+            h, w = IMAGE_RGB.shape[:2]
+            rows = np.concatenate([IMAGE_RGB[:, :, ::-1].reshape(h, 3 * w), np.zeros((h, 4), np.uint8)], axis=1)
+            return {"header": {"seq": 0, "stamp": stamp(), "frame_id": "kinect2_rgb_optical_frame"}, "height": h,
+                    "width": w, "encoding": "bgr8", "is_bigendian": 0, "step": 3 * w + 4,
+                    "data": base64.b64encode(rows.tobytes()).decode("ascii")}
+
+        def depth():  # 16UC1 millimetres
+            h, w = IMAGE_DEPTH_MM.shape
+            return {"header": {"seq": 0, "stamp": stamp(), "frame_id": "kinect2_rgb_optical_frame"}, "height": h,
+                    "width": w, "encoding": "16UC1", "is_bigendian": 0, "step": 2 * w,
+                    "data": base64.b64encode(IMAGE_DEPTH_MM.astype("<u2").tobytes()).decode("ascii")}
+        await self._broadcast("/kinect2/qhd/image_color_rect", color)
+        await self._broadcast("/kinect2/qhd/image_depth_rect", depth)
 
     async def _pub_cloud(self):
         await self._broadcast("/kinect2/sd/points", self.sim.cloud)

@@ -7,6 +7,7 @@ same ``main()`` in process (no interpreter start-up per test).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -57,8 +58,8 @@ def test_genmos_movo_finds_the_cat(fake, config_file, server_address, transport)
         "/movo/torso_controller/follow_joint_trajectory"])
     assert all(g["trajectory"]["joint_names"] == ["pan_joint", "tilt_joint"] for g in fake.goals[
         "/movo/head_controller/follow_joint_trajectory"])
-    assert fake.speech and "cat" in fake.speech[-1]  # the Find was spoken
-    assert fake.twists  # stopped at the end
+    assert _eventually(lambda: fake.speech) and "cat" in fake.speech[-1]  # the Find was spoken
+    assert _eventually(lambda: fake.twists)  # stopped at the end
 
 
 def test_an_aborted_move_base_goal_is_replanned(fake, config_file, server_address, capsys, caplog):
@@ -71,22 +72,34 @@ def test_an_aborted_move_base_goal_is_replanned(fake, config_file, server_addres
     assert len(fake.goals["/movo_move_base"]) >= 2
 
 
+def _eventually(cond, timeout=10.0) -> bool:
+    """Poll ``cond``: the fake handles frames on its own thread, maybe after the client returned."""
+    deadline = time.monotonic() + timeout
+    while not cond() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return cond()
+
+
 def test_a_dropped_connection_stops_the_search_and_the_robot(fake, config_file, server_address, capsys, caplog):
     fake.drop_on_base_goal = 2
-    proc = run_main(capsys, caplog, config_file(), fake.url, server_address, "--keep-agent")
-    assert proc.returncode == 2, proc.stderr[-3000:]
-    assert "rosbridge connection to ws://127.0.0.1" in proc.stderr and "lost" in proc.stderr
-    assert "the robot failed" in proc.stderr
-    assert result(proc)["reason"] == "robot_failed"
-    # after roslibpy reconnected, stop() reached the robot: the dangling base goal cancelled, a zero twist
-    assert fake.connections == 2 and not fake.errors, fake.errors
-    assert any(a == "/movo_move_base" for a, _ in fake.cancels)
-    assert fake.twists and fake.twists[-1]["linear"] == {"x": 0.0, "y": 0.0, "z": 0.0}, proc.stderr[-3000:]
-    # the server kept the agent, and it is usable
-    with GenMOSClient(server_address) as client:
-        belief = client.get_robot_belief("movo-test")
-        assert belief.state and len(belief.graph_nodes) > 0
-        client.delete_agent("movo-test")
+    try:
+        proc = run_main(capsys, caplog, config_file(robot_id="movo-drop"), fake.url, server_address, "--keep-agent")
+        assert proc.returncode == 2, proc.stderr[-3000:]
+        assert "rosbridge connection to ws://127.0.0.1" in proc.stderr and "lost" in proc.stderr
+        assert "the robot failed" in proc.stderr
+        assert result(proc)["reason"] == "robot_failed"
+        # after roslibpy reconnected, stop() reached the robot: the dangling base goal cancelled, a zero twist
+        assert _eventually(lambda: any(a == "/movo_move_base" for a, _ in fake.cancels) and fake.twists), \
+            proc.stderr[-3000:]
+        assert fake.twists[-1]["linear"] == {"x": 0.0, "y": 0.0, "z": 0.0}
+        assert fake.connections == 2 and not fake.errors, fake.errors
+        # the server kept the agent, and it is usable
+        with GenMOSClient(server_address) as client:
+            belief = client.get_robot_belief("movo-drop")
+            assert belief.state and len(belief.graph_nodes) > 0
+    finally:
+        with GenMOSClient(server_address) as client, contextlib.suppress(NotFoundError):
+            client.delete_agent("movo-drop")
 
 
 def test_an_unreachable_rosbridge_exits_2_with_a_clear_message(config_file, server_address, capsys, caplog):
@@ -125,5 +138,4 @@ def test_ctrl_c_mid_move_stops_the_robot_and_exits_130(fake, config_file, server
         proc.kill()
     assert proc.returncode == 130, err[-3000:]
     assert "interrupted; the robot was stopped" in err
-    assert any(a == "/movo_move_base" for a, _ in fake.cancels)  # the hanging goal was cancelled
-    assert fake.twists
+    assert _eventually(lambda: any(a == "/movo_move_base" for a, _ in fake.cancels) and fake.twists)  # cancelled

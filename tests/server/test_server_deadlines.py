@@ -45,8 +45,11 @@ def _held(lock) -> bool:
 def test_expired_first_region_is_not_applied(server, client):
     srv, _ = server
     client.create_agent("late", BIG_YAML)
-    with pytest.raises(CE.DeadlineExceededError):  # building a 64^3 agent takes longer than 0.1 s
-        GenMOSClient(client.address, timeout=0.1, retries=0).update_search_region("late", scene_cloud(), START)
+    fast = GenMOSClient(client.address, timeout=0.3, retries=0)
+    with srv.registry.get("late").lock:  # the build cannot start before the deadline: no timing race
+        with pytest.raises(CE.DeadlineExceededError):
+            fast.update_search_region("late", scene_cloud(), START)
+    fast.close()
     assert _wait(lambda: srv.gate.active_calls("late") == 0)  # the server finished the call ...
     with pytest.raises(CE.FailedPreconditionError, match="no search region"):  # ... and applied nothing
         client.get_robot_belief("late")

@@ -9,8 +9,10 @@ Parameters"). Load with :func:`load_agent_config` (YAML text or a dict).
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
+import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -59,6 +61,11 @@ class SearchRegionConfig(_Strict):
     @classmethod
     def _region_positive(cls, v: Vec3) -> Vec3:
         return _positive_vec3(v, "region_size")
+
+    @model_validator(mode="after")
+    def _cube_covers(self) -> SearchRegionConfig:
+        check_cube_covers_region(self)
+        return self
 
 
 class UniformPrior(_Strict):
@@ -158,8 +165,13 @@ class ViewGraphConfig(_Strict):
     resample_threshold: float = Field(
         0.4, ge=0, le=1, description="resample when the belief mass covered by the nodes falls below this"
     )
-    reach_min: Vec3 | None = Field(None, description="reachable box min corner for the camera, world m")
-    reach_max: Vec3 | None = Field(None, description="reachable box max corner for the camera, world m")
+    reach_min: Vec3 | None = Field(
+        None, description="reachable box min corner for the camera, world m; null = the region's octree cube"
+    )
+    reach_max: Vec3 | None = Field(
+        None, description="reachable box max corner for the camera, world m; equal to reach_min on an axis = "
+        "a rail / fixed height"
+    )
 
     @model_validator(mode="after")
     def _check(self) -> ViewGraphConfig:
@@ -167,8 +179,11 @@ class ViewGraphConfig(_Strict):
             raise ValueError(f"min_degree ({self.min_degree}) > max_degree ({self.max_degree})")
         if (self.reach_min is None) != (self.reach_max is None):
             raise ValueError("give both reach_min and reach_max, or neither")
-        if self.reach_min is not None and any(a >= b for a, b in zip(self.reach_min, self.reach_max)):
-            raise ValueError("reach_min must be below reach_max on every axis")
+        if self.reach_min is not None and any(a > b for a, b in zip(self.reach_min, self.reach_max)):
+            raise ValueError(
+                f"reach_min {list(self.reach_min)} must not exceed reach_max {list(self.reach_max)} on any axis "
+                "(equal on an axis is a rail or a fixed height)"
+            )
         return self
 
 
@@ -218,6 +233,8 @@ class AgentConfig(_Strict):
         unknown = sorted(set(self.detectors) - set(ids))
         if unknown:
             raise ValueError(f"detectors name unknown object ids {unknown}")
+        if self.search_region.center is not None:
+            check_reach_meets_region(self, self.search_region.center)
         return self
 
     def detector(self, object_id: str) -> DetectorConfig:
@@ -225,11 +242,71 @@ class AgentConfig(_Strict):
         return self.detectors.get(object_id, DetectorConfig())
 
 
+def _quat_matrix(q) -> np.ndarray:
+    x, y, z, w = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def check_cube_covers_region(sr: SearchRegionConfig) -> None:
+    """ValueError unless the octree cube (``octree_size`` x ``res`` per side) covers ``region_size``."""
+    cube = sr.octree_size * sr.res
+    need = max(sr.region_size)
+    if need <= cube * (1 + 1e-9):
+        return
+    res_min = need / sr.octree_size
+    size_min = 1 << max(1, math.ceil(math.log2(need / sr.res - 1e-9)))
+    fix = [f"raise res to >= {res_min:.4g}"]
+    if size_min <= 128:
+        fix.append(f"raise octree_size to {size_min}")
+    fix.append(f"shrink region_size to at most {cube:.4g} m per side")
+    raise ValueError(
+        f"the octree cube (octree_size {sr.octree_size} x res {sr.res:g} = {cube:.4g} m per side) "
+        f"is smaller than region_size {list(sr.region_size)} m; the cells outside the cube would silently be "
+        f"cut from the search space. {', or '.join(fix)}"
+    )
+
+
+def check_reach_meets_region(config: AgentConfig, center) -> None:
+    """ValueError unless the view graph's reach box meets the search region box centred at ``center``.
+
+    Exact separating-axis test between the world-aligned reach box (possibly flat) and the region
+    box (rotated by ``search_region.rotation``). No reach box: nothing to check.
+    """
+    vg, sr = config.view_graph, config.search_region
+    if vg.reach_min is None:
+        return
+    lo, hi = np.asarray(vg.reach_min, float), np.asarray(vg.reach_max, float)
+    a_c, a_h = (lo + hi) / 2, (hi - lo) / 2
+    R = _quat_matrix(sr.rotation)
+    b_c, b_h = np.asarray(center, float), np.asarray(sr.region_size, float) / 2
+    axes = [np.eye(3)[i] for i in range(3)] + [R[:, i] for i in range(3)]
+    axes += [np.cross(np.eye(3)[i], R[:, j]) for i in range(3) for j in range(3)]
+    d = b_c - a_c
+    for ax in axes:
+        if np.linalg.norm(ax) < 1e-9:
+            continue
+        ra = float(np.abs(ax) @ a_h)
+        rb = float(np.abs(R.T @ ax) @ b_h)
+        if abs(float(d @ ax)) > ra + rb + 1e-9:
+            b_lo, b_hi = b_c - np.abs(R) @ b_h, b_c + np.abs(R) @ b_h
+            raise ValueError(
+                f"view_graph.reach_min / reach_max: the reach box {list(vg.reach_min)} to {list(vg.reach_max)} does not meet the search "
+                f"region (center {[round(float(c), 4) for c in b_c]}, size {list(sr.region_size)}, spanning "
+                f"{np.round(b_lo, 4).tolist()} to {np.round(b_hi, 4).tolist()}): no view position would be "
+                "inside the region. Move reach_min / reach_max to where the camera can go inside the region, "
+                "or move / grow the region (search_region.center, region_size)"
+            )
+
+
 def _format_error(err: ValidationError) -> str:
     parts = []
     for e in err.errors():
         key = ".".join(str(p) for p in e["loc"]) or "<root>"
-        msg = e["msg"]
+        msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
         parts.append(f"{key}: {msg}")

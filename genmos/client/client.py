@@ -1,6 +1,9 @@
 """``GenMOSClient``: one snake_case method per GenMOS RPC, numpy in, plain dataclasses out.
 
-World frame everywhere (meters, z up, quaternions x, y, z, w). Every call has
+World frame everywhere (meters, z up, quaternions x, y, z, w; a pose argument is
+anything :meth:`genmos.client.types.Pose.of` reads). The server's warnings
+(likely frame / unit / reach mistakes) are logged at WARNING on the
+``genmos.client`` logger and returned in the results. Every call has
 a deadline (``timeout`` s by default, ``plan_timeout`` for PlanAction) and
 raises :mod:`genmos.client.errors` exceptions (retryable vs persistent).
 This module imports only grpc, numpy, ``genmos.proto`` and ``genmos.client``.
@@ -10,6 +13,8 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
+
+import logging
 
 import grpc
 import numpy as np
@@ -35,6 +40,8 @@ from genmos.proto.v1 import (
     observation_pb2,
 )
 
+log = logging.getLogger("genmos.client")
+
 DEFAULT_MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 _F32 = np.dtype("<f4")
 _PLANNER_TYPES = {
@@ -59,13 +66,9 @@ def _state_name(v: int) -> str:
 
 
 # --- numpy / dataclass -> wire ------------------------------------------------------------------
-def _pose_pb(pose: Pose | Sequence[float] | np.ndarray) -> geometry_pb2.Pose:
-    if isinstance(pose, Pose):
-        p = pose.as_array()
-    else:
-        p = np.asarray(pose, dtype=np.float64).reshape(-1)
-        if p.shape != (7,):
-            raise ValueError(f"a pose is a Pose or 7 numbers [x, y, z, qx, qy, qz, qw], got shape {p.shape}")
+def _pose_pb(pose) -> geometry_pb2.Pose:
+    """Wire pose from anything :meth:`Pose.of` reads (Pose, (position, quaternion), 7 numbers, ROS style)."""
+    p = Pose.of(pose).as_array()
     return geometry_pb2.Pose(
         position=geometry_pb2.Vec3(x=p[0], y=p[1], z=p[2]),
         orientation=geometry_pb2.Quaternion(x=p[3], y=p[4], z=p[5], w=p[6]),
@@ -110,19 +113,29 @@ def _stats(s: action_pb2.PlanStats) -> dict:
     }
 
 
-def action_from_pb(resp: action_pb2.PlanActionResponse) -> Action:
+def _warnings(rpc: str, robot_id: str, warnings) -> tuple[str, ...]:
+    """The response's warnings, each logged at WARNING on ``genmos.client``."""
+    out = tuple(warnings)
+    for w in out:
+        log.warning("%s %s: %s", rpc, robot_id, w)
+    return out
+
+
+def action_from_pb(resp: action_pb2.PlanActionResponse, robot_id: str = "") -> Action:
     a = resp.action
     kind = a.WhichOneof("kind")
     stats = _stats(resp.stats)
+    warnings = _warnings("PlanAction", robot_id, resp.warnings)
     if kind == "move_viewpoint":
         m = a.move_viewpoint
         return MoveViewpoint(
             action_id=a.action_id, goal=_pose_from_pb(m.goal), node_id=m.node_id,
-            expected_cost=m.expected_cost, stats=stats,
+            expected_cost=m.expected_cost, stats=stats, warnings=warnings,
         )
     if kind == "find":
         locs = {loc.object_id: (loc.position.x, loc.position.y, loc.position.z) for loc in a.find.locations}
-        return Find(action_id=a.action_id, object_ids=tuple(a.find.object_ids), locations=locs, stats=stats)
+        return Find(action_id=a.action_id, object_ids=tuple(a.find.object_ids), locations=locs, stats=stats,
+                    warnings=warnings)
     raise GenMOSClientError(grpc.StatusCode.INTERNAL, "PlanAction returned an action with no kind", "PlanAction")
 
 
@@ -238,7 +251,11 @@ class GenMOSClient:
             c = [float(x) for x in region_center]
             req.region_center.CopyFrom(geometry_pb2.Vec3(x=c[0], y=c[1], z=c[2]))
         resp = self._call("UpdateSearchRegion", req, timeout)
-        return RegionUpdate(state=_state_name(resp.state), created=resp.created, num_points=resp.num_points)
+        return RegionUpdate(
+            state=_state_name(resp.state), created=resp.created, num_points=resp.num_points,
+            num_points_inside=resp.num_points_inside,
+            warnings=_warnings("UpdateSearchRegion", robot_id, resp.warnings),
+        )
 
     def process_observation(
         self,
@@ -273,6 +290,7 @@ class GenMOSClient:
             num_labeled={o.object_id: o.num_labeled for o in resp.objects},
             fov_voxels=fov,
             fov_edge_m=resp.fov_voxels.edge_m if fov is not None else 0.0,
+            warnings=_warnings("ProcessObservation", robot_id, resp.warnings),
         )
 
     def create_planner(self, robot_id: str, type: str | None = None, timeout: float | None = None, **params) -> str:
@@ -309,7 +327,7 @@ class GenMOSClient:
             "PlanAction", action_pb2.PlanActionRequest(robot_id=robot_id),
             self.plan_timeout if timeout is None else timeout,
         )
-        return action_from_pb(resp)
+        return action_from_pb(resp, robot_id)
 
     def listen_server(self, robot_id: str, timeout: float | None = None) -> ServerEventStream:
         """ListenServer: a stream of ServerEvent until the agent is deleted or ``cancel()``.

@@ -26,12 +26,16 @@ from genmos.client.types import Action, Find, MoveViewpoint, Observation
 
 log = logging.getLogger("genmos.client.loop")
 
+# warning codes that say the search cannot move (see docs/robot-adapter.md)
+BLOCKING_WARNINGS = ("no_view_positions", "all_nodes_unreachable")
+
 
 @dataclass(frozen=True)
 class StepRecord:
     """One loop step: the planned ``action``, whether the robot executed it (``ok``), the ids
     confirmed by it, and the seconds spent in PlanAction (``plan_s``) and in
-    UpdateSearchRegion + ProcessObservation (``update_s``)."""
+    UpdateSearchRegion + ProcessObservation (``update_s``), and the server's ``warnings``
+    ("<code>: <message>") of PlanAction, UpdateSearchRegion and ProcessObservation in that step."""
 
     step: int
     action: Action
@@ -39,11 +43,15 @@ class StepRecord:
     confirmed: tuple[str, ...]
     plan_s: float
     update_s: float
+    warnings: tuple[str, ...] = ()  # the server's warnings of this step's RPCs, in call order
 
 
 @dataclass(frozen=True)
 class SearchResult:
-    """Outcome of one search. ``reason``: "all_found" | "time_budget" | "max_steps" | "robot_failed".
+    """Outcome of one search. ``reason``: "all_found" | "time_budget" | "max_steps" | "robot_failed"
+    | "stuck" (the same blocking warning, :data:`BLOCKING_WARNINGS`, came back ``stuck_after``
+    PlanActions in a row; ``detail`` holds it). ``warnings``: those of the set-up calls (first
+    region and observation), before any step.
 
     ``false_finds`` counts, over every Find, the declared ids the robot did not confirm.
     ``elapsed_s`` is the loop's clock at the end (wall time by default).
@@ -58,6 +66,8 @@ class SearchResult:
     elapsed_s: float
     reason: str
     history: list[StepRecord] = field(default_factory=list)
+    detail: str = ""
+    warnings: tuple[str, ...] = ()
 
 
 class _RobotFailed(Exception):
@@ -75,8 +85,9 @@ class SearchLoop:
     ``retry_failed_moves``: failed moves tolerated (reported aborted, then replanned)
     before the robot counts as failed. ``listen``: follow the agent's ListenServer stream
     and, when the server asks for it, send ``robot.region_cloud()`` again before the next
-    PlanAction. Live attributes while running:
-    ``planning_time_s``, ``update_time_s``, ``steps``.
+    PlanAction. ``stuck_after``: stop (reason "stuck") once PlanAction returned a warning with
+    the same blocking code (:data:`BLOCKING_WARNINGS`) this many times in a row (0: never).
+    Live attributes while running: ``planning_time_s``, ``update_time_s``, ``steps``.
     """
 
     def __init__(
@@ -93,6 +104,7 @@ class SearchLoop:
         keep_agent: bool = False,
         retry_failed_moves: int = 0,
         listen: bool = False,
+        stuck_after: int = 3,
     ):
         self.client = client
         self.robot = robot
@@ -106,6 +118,8 @@ class SearchLoop:
         self.keep_agent = keep_agent
         self.retry_failed_moves = retry_failed_moves
         self.listen = listen
+        self.stuck_after = stuck_after
+        self._warnings: list[str] = []  # warnings since the last step record
         self.region_requested = threading.Event()
         self.region_updates = 0
         self.planning_time_s = 0.0
@@ -118,9 +132,11 @@ class SearchLoop:
     def _timed_update(self, fn, *args, **kwargs):
         t0 = time.perf_counter()
         try:
-            return fn(*args, **kwargs)
+            res = fn(*args, **kwargs)
         finally:
             self.update_time_s += time.perf_counter() - t0
+        self._warnings.extend(getattr(res, "warnings", ()))
+        return res
 
     @staticmethod
     def _robot_call(fn, *args):
@@ -205,6 +221,9 @@ class SearchLoop:
         found: set[str] = set()
         false_finds = 0
         reason = "max_steps"
+        detail = ""
+        setup_warnings: tuple[str, ...] = ()
+        stuck_code, stuck_count = "", 0
         failed_moves = 0
         listening = None
         in_flight = None
@@ -214,6 +233,7 @@ class SearchLoop:
                 listening = self._start_listening()
             self.client.create_planner(self.robot_id, **self.planner)
             found |= set(self._send_observation(self._robot_call(self.robot.observe)).found)
+            setup_warnings, self._warnings = tuple(self._warnings), []
             while True:
                 if targets <= found:
                     reason = "all_found"
@@ -232,6 +252,11 @@ class SearchLoop:
                 plan_s = time.perf_counter() - t0
                 self.planning_time_s += plan_s
                 self.steps += 1
+                self._warnings[:0] = action.warnings
+                blocking = [w for w in action.warnings if w.split(":", 1)[0] in BLOCKING_WARNINGS]
+                code = blocking[0].split(":", 1)[0] if blocking else ""
+                stuck_count = stuck_count + 1 if code and code == stuck_code else (1 if code else 0)
+                stuck_code = code
                 in_flight = action.action_id
                 u0 = self.update_time_s
                 raised = False
@@ -256,6 +281,10 @@ class SearchLoop:
                 if isinstance(action, Find):
                     false_finds += len(set(action.object_ids) - set(confirmed))
                 self._record(action, True, confirmed, plan_s, self.update_time_s - u0)
+                if self.stuck_after and stuck_count >= self.stuck_after and not targets <= found:
+                    reason, detail = "stuck", blocking[0]
+                    log.warning("search of %s stopped: %s", self.robot_id, detail)
+                    break
         except _RobotFailed as e:  # the robot failed outside an action (region, pose, observe)
             log.warning("robot %s failed: %s", self.robot_id, e)
             reason = "robot_failed"
@@ -281,6 +310,8 @@ class SearchLoop:
             elapsed_s=float(clock()),
             reason=reason,
             history=list(self.history),
+            detail=detail,
+            warnings=setup_warnings,
         )
 
     def _execute(self, action: Action) -> tuple[bool, tuple[str, ...], Observation | None]:
@@ -294,7 +325,8 @@ class SearchLoop:
         return True, confirmed, self._robot_call(self.robot.observe)
 
     def _record(self, action, ok, confirmed, plan_s, update_s) -> None:
-        rec = StepRecord(self.steps, action, ok, tuple(confirmed), plan_s, update_s)
+        rec = StepRecord(self.steps, action, ok, tuple(confirmed), plan_s, update_s, tuple(self._warnings))
+        self._warnings = []
         self.history.append(rec)
         if self.on_step is not None:
             self.on_step(rec)

@@ -7,12 +7,81 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+_ORDER_HINT = (
+    "GenMOS poses are (position (x, y, z) m, orientation quaternion (x, y, z, w)); "
+    "convert a (w, x, y, z) quaternion with genmos.client.geometry.quat_wxyz_to_xyzw and yaw/pitch "
+    "angles with quat_from_yaw_pitch"
+)
+
+
+def _numbers(v, n: int, what: str) -> tuple[float, ...]:
+    try:
+        a = np.asarray(v, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be {n} numbers, got {v!r}; {_ORDER_HINT}") from None
+    if a.shape != (n,):
+        extra = ""
+        if what.startswith("orientation") and a.shape == (3,):
+            extra = " (Euler angles? use quat_from_yaw_pitch)"
+        raise ValueError(f"{what} must be {n} numbers, got {a.size}: {a.tolist()}{extra}; {_ORDER_HINT}")
+    return tuple(float(x) for x in a)
+
+
+def _xyz_of(o, keys: str):
+    """Fields ``keys`` of a mapping or attribute object (ROS geometry_msgs style), else None."""
+    if isinstance(o, dict):
+        return [o[k] for k in keys] if all(k in o for k in keys) else None
+    return [getattr(o, k) for k in keys] if all(hasattr(o, k) for k in keys) else None
+
+
 @dataclass(frozen=True)
 class Pose:
-    """A world-frame pose: ``position`` (x, y, z) m, ``orientation`` quaternion (x, y, z, w)."""
+    """A world-frame pose: ``position`` (x, y, z) m, ``orientation`` unit quaternion (x, y, z, w).
+
+    Fields are stored as float tuples; a wrong count raises ValueError naming the expected order.
+    :meth:`of` also takes a ``(position, quaternion)`` pair, 7 numbers or a ROS-style message.
+    """
 
     position: tuple[float, float, float]
     orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position", _numbers(self.position, 3, "position (x, y, z)"))
+        object.__setattr__(self, "orientation", _numbers(self.orientation, 4, "orientation (x, y, z, w)"))
+
+    @classmethod
+    def of(cls, value) -> Pose:
+        """A Pose from a Pose, a ``(position, quaternion)`` pair (ROS style: 3 then 4 numbers,
+        quaternion (x, y, z, w)), 7 numbers ``[x, y, z, qx, qy, qz, qw]``, or a mapping / object
+        with ``position`` (x, y, z) and ``orientation`` (x, y, z, w) fields (geometry_msgs/Pose).
+        Anything else raises ValueError saying which order is expected."""
+        if isinstance(value, Pose):
+            return value
+        pos = value.get("position") if isinstance(value, dict) else getattr(value, "position", None)
+        ori = value.get("orientation") if isinstance(value, dict) else getattr(value, "orientation", None)
+        if pos is not None and ori is not None:
+            p = _xyz_of(pos, "xyz")
+            q = _xyz_of(ori, "xyzw")
+            return cls(pos if p is None else p, ori if q is None else q)
+        if isinstance(value, (tuple, list)) and len(value) == 2:
+            a, b = value
+            la, lb = np.size(a), np.size(b)
+            if (la, lb) == (4, 3):
+                raise ValueError(
+                    f"got a (4 numbers, 3 numbers) pair: (quaternion, position)? Pass (position, quaternion); "
+                    f"{_ORDER_HINT}"
+                )
+            return cls(a, b)
+        try:
+            a = np.asarray(value, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            raise ValueError(f"cannot read a pose from {value!r}; {_ORDER_HINT}") from None
+        if a.shape != (7,):
+            raise ValueError(
+                f"a pose is a Pose, a (position, quaternion) pair or 7 numbers [x, y, z, qx, qy, qz, qw], "
+                f"got {a.size} numbers; {_ORDER_HINT}"
+            )
+        return cls(a[:3], a[3:])
 
     def as_array(self) -> np.ndarray:
         """(7,) float64 array [x, y, z, qx, qy, qz, qw]."""
@@ -45,6 +114,7 @@ class MoveViewpoint:
     node_id: int
     expected_cost: float
     stats: dict = field(default_factory=dict, compare=False)  # num_sims, planning_time_s, max_depth
+    warnings: tuple[str, ...] = field(default=(), compare=False)  # PlanAction's "<code>: <message>"s
 
 
 @dataclass(frozen=True)
@@ -55,6 +125,7 @@ class Find:
     object_ids: tuple[str, ...]
     locations: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     stats: dict = field(default_factory=dict, compare=False)  # num_sims, planning_time_s, max_depth
+    warnings: tuple[str, ...] = field(default=(), compare=False)  # PlanAction's "<code>: <message>"s
 
 
 Action = MoveViewpoint | Find
@@ -73,11 +144,15 @@ class Observation:
 
 @dataclass(frozen=True)
 class RegionUpdate:
-    """UpdateSearchRegion's answer: lifecycle ``state`` name, whether it built the agent, points accepted."""
+    """UpdateSearchRegion's answer: lifecycle ``state`` name, whether it built the agent, points
+    accepted (``num_points``) and inside the search region (``num_points_inside``), and the
+    server's ``warnings`` ("<code>: <message>", docs/robot-adapter.md)."""
 
     state: str
     created: bool
     num_points: int
+    num_points_inside: int = 0
+    warnings: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -85,7 +160,8 @@ class ObservationResult:
     """ProcessObservation's answer: visible voxel count, labeled voxels per object, found ids, done flag.
 
     ``fov_voxels`` is the (V, 3) float32 world-frame centers of the visible FOV
-    voxels (edge ``fov_edge_m``) when asked for, else None.
+    voxels (edge ``fov_edge_m``) when asked for, else None. ``warnings``: the server's
+    "<code>: <message>" strings (e.g. a detection outside the frustum, docs/robot-adapter.md).
     """
 
     found: tuple[str, ...]
@@ -94,6 +170,7 @@ class ObservationResult:
     num_labeled: dict[str, int] = field(default_factory=dict)
     fov_voxels: np.ndarray | None = None
     fov_edge_m: float = 0.0
+    warnings: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,10 @@ cells some node sees falls below ``resample_threshold`` times its value right
 after the graph was sampled (relative, so mass that no position can see does
 not force a resample at every step; a graph seeing < 2% is always resampled).
 
+Aborted moves: :meth:`SearchAgent.mark_unreachable` takes the node of an aborted move out of
+the planner's choices (``SearchProblem.unreachable``) until the graph is resampled or the
+occupied cells around that node change.
+
 Executed Find: names every unfound target with at least half of its belief
 inside the current visible frustum (at least the one with the most mass
 there), with its most probable visible cell as the location.
@@ -185,6 +189,9 @@ class SearchAgent:
         self._proven: dict[tuple, np.ndarray] = {}
         self._last_labeled: dict[str, np.ndarray] = {}
         self._graph_version = -1
+        # graph node -> occupancy around it when a move there was aborted (the planner skips it)
+        self._unreachable: dict[int, bytes] = {}
+        self._unreachable_version = -1
         self.last_detected = 0
         self.last_find_newly = 0
         self.graph_resamples = 0
@@ -267,9 +274,50 @@ class SearchAgent:
         )
         self._graph_version = self.occupancy.version
         self._robot_node = 0
+        self._unreachable = {}
         self.problem = None
         self._covered_at_sampling = None
         self.graph_resamples += 1
+
+    # --- unreachable nodes (aborted moves) -----------------------------------------
+    @property
+    def unreachable_nodes(self) -> list[int]:
+        """Graph nodes marked unreachable by aborted moves (cleared when the graph is resampled)."""
+        return sorted(self._unreachable)
+
+    def _occupancy_near(self, node: int) -> bytes:
+        """The occupied cells within inflation + 1 cell of ``node`` (its "occupancy there")."""
+        r = int(np.ceil(self.occupancy.inflation / self.region.res)) + 1
+        c = np.floor(self.graph.positions_grid[node]).astype(np.int64)
+        S = self.region.octree_size
+        lo, hi = np.clip(c - r, 0, S), np.clip(c + r + 1, 0, S)
+        return np.packbits(self.occupancy.occupied[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]).tobytes()
+
+    def mark_unreachable(self, planned: PlannedMove | PlannedFind | None) -> bool:
+        """Record that the robot aborted ``planned`` (a PlannedMove of the current graph): its node is
+        not offered to the planner again until the graph is resampled or the occupancy around that
+        node changes. Returns whether a node was marked (Finds and the robot's own node are not)."""
+        if not isinstance(planned, PlannedMove) or self.graph is None:
+            return False
+        n = int(planned.node_id)
+        if not (0 <= n < self.graph.num_nodes) or n == self._robot_node:
+            return False
+        if n not in self._unreachable:
+            self._unreachable[n] = self._occupancy_near(n)
+            self._unreachable_version = self.occupancy.version
+            self.problem = None
+        return True
+
+    def _refresh_unreachable(self) -> None:
+        """Forget the marks of nodes whose surrounding occupancy changed since they were marked."""
+        if not self._unreachable or self._unreachable_version == self.occupancy.version:
+            return
+        changed = [n for n, sig in self._unreachable.items() if self._occupancy_near(n) != sig]
+        for n in changed:
+            del self._unreachable[n]
+        self._unreachable_version = self.occupancy.version
+        if changed:
+            self.problem = None
 
     @staticmethod
     def _position_key(position_world: np.ndarray) -> tuple:
@@ -330,6 +378,7 @@ class SearchAgent:
             self._resample_graph()
             node = 0
         self._robot_node = node
+        self._refresh_unreachable()
         # not ``_vis_version``: an update's detection may already have refreshed the visibility
         # cache for the new occupancy, while the problem still holds the old bytearrays
         if self.problem is not None and self._problem_version != self.occupancy.version:
@@ -349,6 +398,7 @@ class SearchAgent:
                 self.region.res,
                 _random.Random(0),
                 find_facing_tol_deg=tol_deg,
+                unreachable=self.unreachable_nodes,
             )
             if self.planner is not None:
                 self.planner.reset()

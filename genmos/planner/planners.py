@@ -220,23 +220,26 @@ class GreedyPlanner(_BaselinePlanner):
             return p.moves[node]
         c = p.cell_center(cell)
         d = [math.dist(c, q) for q in p.node_pos]
-        seeing = [n for n in range(p.num_nodes) if p.visibility[n][cell]]
-        goal = min(seeing or range(p.num_nodes), key=lambda n: (d[n], n))
+        nodes = [n for n in range(p.num_nodes) if n == node or n not in p.unreachable]
+        seeing = [n for n in nodes if p.visibility[n][cell]]
+        goal = min(seeing or nodes, key=lambda n: (d[n], n))
         if goal == node:
-            others = [n for n in range(p.num_nodes) if n != node]
+            others = [n for n in nodes if n != node]
+            if not others:
+                return p.moves[node]
             goal = min([n for n in others if p.visibility[n][cell]] or others, key=lambda n: (d[n], n))
         return p.moves[goal]
 
 
 class RandomPlanner(_BaselinePlanner):
     """Find on detection (see ``_BaselinePlanner``); else move to a graph node drawn uniformly
-    from the nodes other than the robot's (the thesis' Random)."""
+    from the reachable nodes other than the robot's (the thesis' Random)."""
 
     name = "random"
 
     def _move(self, agent) -> MosAction:
         p: SearchProblem = agent.problem
-        others = [n for n in range(p.num_nodes) if n != agent.robot_node]
+        others = [n for n in range(p.num_nodes) if n != agent.robot_node and n not in p.unreachable]
         if not others:
             return p.moves[agent.robot_node]
         return p.moves[others[int(self._rnd.random() * len(others))]]

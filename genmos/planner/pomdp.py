@@ -195,7 +195,8 @@ class SearchProblem:
 
     ``node_pos``: node positions in grid coordinates; ``neighbors[n]``: graph
     neighbours of node n; ``visibility[n]``: bytearray over flat ground cells;
-    ``cameras[j]``: CameraModel of object j; distances in meters.
+    ``cameras[j]``: CameraModel of object j; distances in meters;
+    ``unreachable``: nodes no Move leads to (aborted moves; the planners skip them).
     """
 
     def __init__(
@@ -209,6 +210,7 @@ class SearchProblem:
         res: float,
         rng: random.Random,
         find_facing_tol_deg: float | None = None,
+        unreachable: Sequence[int] = (),
     ):
         if octree_size & (octree_size - 1) or octree_size < 2:
             raise ValueError(f"octree_size must be a power of two, got {octree_size}")
@@ -229,9 +231,11 @@ class SearchProblem:
             [math.dist(a, b) * self.res for b in self.node_pos] for a in self.node_pos
         ]
         self.moves = [Move(n) for n in range(self.num_nodes)]
-        # legal actions per node: Find, look again from here, move to each neighbour
+        self.unreachable = frozenset(int(n) for n in unreachable)  # nodes a move to is not offered
+        # legal actions per node: Find, look again from here, move to each reachable neighbour
         self.actions = [
-            [FIND, self.moves[n]] + [self.moves[m] for m in sorted(set(neighbors[n])) if m != n]
+            [FIND, self.moves[n]]
+            + [self.moves[m] for m in sorted(set(neighbors[n])) if m != n and m not in self.unreachable]
             for n in range(self.num_nodes)
         ]
         self.all_actions = [FIND] + self.moves

@@ -82,6 +82,10 @@ class ViewGraph:
         return i if d[i] <= tol_m else None
 
 
+def _fmt(v) -> str:
+    return "(" + ", ".join(f"{float(x):.3g}" for x in np.asarray(v).reshape(-1)) + ")"
+
+
 def _score_level(size: int, score_level: int) -> int:
     level = min(score_level, size.bit_length() - 1)
     while (size >> level) ** 3 > _MAX_SCORE_CELLS:
@@ -144,7 +148,7 @@ def connect(positions: np.ndarray, min_degree: int, max_degree: int) -> tuple[np
         ok_src = in_tree & (deg < max_degree)
         cand = d[np.ix_(ok_src, ~in_tree)]
         if cand.size == 0:
-            notes.append(f"max_degree {max_degree} too small to connect {K} nodes")
+            notes.append(f"graph_degree: max_degree {max_degree} too small to connect {K} nodes")
             break
         src = np.flatnonzero(ok_src)
         dst = np.flatnonzero(~in_tree)
@@ -176,7 +180,8 @@ def connect(positions: np.ndarray, min_degree: int, max_degree: int) -> tuple[np
             deg[i] += 1
             deg[j] += 1
         if deg[i] < want:
-            notes.append(f"node {i} has degree {deg[i]} < min_degree {min_degree} (max_degree {max_degree} binds)")
+            notes.append(f"graph_degree: node {i} has degree {deg[i]} < min_degree {min_degree} "
+                         f"(max_degree {max_degree} binds)")
     return np.array(sorted(edges), dtype=np.int64).reshape(-1, 2), notes
 
 
@@ -192,24 +197,40 @@ def sample_view_graph(
 ) -> ViewGraph:
     """Sample a view graph (see the module doc); ``beliefs`` are the unfound targets' OctreeBeliefs.
 
-    Degenerate cases are handled and listed in ``notes``: no free candidate
-    (the graph is the robot's node alone), the robot inside an inflated obstacle
-    (its node is kept: it is where the robot is).
+    A reach box may be degenerate on any axis (``reach_min == reach_max``: a rail,
+    a fixed height): candidates are then drawn on that line or plane.
+    Degenerate cases are handled and listed in ``notes`` (``"<code>: <message>"``,
+    codes of ``genmos.planner.diagnostics``): no free candidate (the graph is the
+    robot's node alone, with how many candidates fell outside the region or in
+    obstacles), fewer nodes than ``num_nodes``, the robot inside an inflated
+    obstacle (its node is kept: it is where the robot is).
     """
     S = region.octree_size
     robot = np.asarray(robot_position_world, dtype=float).reshape(1, 3)
     notes: list[str] = []
     if not bool(occupancy.is_free(robot)[0]):
-        notes.append("robot position is outside the region or inside an inflated obstacle")
+        where = "outside the region" if not region.world_to_grid(robot)[1][0] else "inside an inflated obstacle"
+        notes.append(f"robot_not_free: robot position {_fmt(robot[0])} is {where} "
+                     "(the robot position is outside the region or inside an inflated obstacle)")
     n = config.num_candidates
     if config.reach_min is not None:
         lo, hi = np.asarray(config.reach_min, float), np.asarray(config.reach_max, float)
-        cand_world = lo + rng.random((n, 3)) * (hi - lo)
+        cand_world = lo + rng.random((n, 3)) * (hi - lo)  # hi == lo on an axis: on the line / plane
+        reach = f"the reach box {_fmt(lo)}-{_fmt(hi)}"
     else:
         cand_world = region.grid_coords_to_world(rng.random((n, 3)) * S)
-    cand_world = cand_world[occupancy.is_free(cand_world)]
+        reach = "the region's octree cube (no view_graph.reach_min / reach_max)"
+    in_region = region.world_to_grid(cand_world)[1]
+    free = occupancy.is_free(cand_world)
+    why = (f"of {n} candidates drawn in {reach}, {int((~in_region).sum())} lie outside the search region "
+           f"(center {_fmt(region.center)}, size {_fmt(region.region_size)} m) and "
+           f"{int((in_region & ~free).sum())} inside inflated obstacles (inflation {occupancy.inflation:g} m)")
+    cand_world = cand_world[free]
     if cand_world.shape[0] == 0:
-        notes.append("no free candidate view position: the graph is the robot's node alone")
+        fix = ("make the reach box overlap the region" if not in_region.any()
+               else "lower search_region.inflation or check the cloud's units and frame")
+        notes.append(f"no_view_positions: no free candidate view position: {why}; the graph is the robot's "
+                     f"node alone and the search cannot move ({fix})")
         return ViewGraph(robot.copy(), region.world_to_grid_coords(robot), np.zeros((0, 2), np.int64), notes)
     cand_grid = region.world_to_grid_coords(cand_world)
     reach_cells = reach_m / region.res
@@ -239,6 +260,10 @@ def sample_view_graph(
         kept_world.append(p)
         kept_arr = np.vstack([kept_arr, p[None]])
     positions_world = np.array(kept_world)
+    if len(kept_world) - 1 < config.num_nodes:
+        notes.append(f"view_graph_small: {len(kept_world) - 1} of the {config.num_nodes} view positions asked "
+                     f"for: {why}, and the {cand_world.shape[0]} free ones allow no more nodes at least "
+                     f"sep {config.sep:g} m apart")
     positions_grid = region.world_to_grid_coords(positions_world)
     edges, enotes = connect(positions_grid, config.min_degree, config.max_degree)
     return ViewGraph(positions_world, positions_grid, edges, notes + enotes)

@@ -15,9 +15,10 @@ import time
 
 import numpy as np
 
-from genmos.config import load_agent_config, load_planner_config
+from genmos.config import check_reach_meets_region, load_agent_config, load_planner_config
 from genmos.errors import (
     ActionInFlightError,
+    InvalidConfigError,
     InvalidInputError,
     UnknownAgentError,
     UnknownObjectError,
@@ -54,12 +55,23 @@ def _search_agent_class():
     return SearchAgent
 
 
+def _diagnostics():
+    from genmos.planner import diagnostics  # imports the core package: on first use
+
+    return diagnostics
+
+
 def _check_object_ids(ids, known, name: str) -> list[str]:
     ids = list(ids)
     unknown = [i for i in ids if i not in known]
     if unknown:
         raise UnknownObjectError(f"{name} names unknown object ids {unknown} (known: {sorted(known)})")
     return ids
+
+
+def _log_warnings(robot_id: str, rpc: str, warnings: list[str]) -> None:
+    for w in warnings:
+        log.info("%s %s warning: %s", rpc, robot_id, w)
 
 
 def _event_pb(ev: Event) -> agent_pb2.ListenServerResponse:
@@ -104,17 +116,28 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
                 if center is not None:
                     region = config.search_region.model_copy(update={"center": tuple(center.tolist())})
                     config = config.model_copy(update={"search_region": region})
+                region_center = config.search_region.center
+                try:
+                    check_reach_meets_region(config, pose[:3] if region_center is None else region_center)
+                except ValueError as e:
+                    how = "region_center" if center is not None else "the camera position (center: null)"
+                    raise InvalidConfigError(f"invalid agent config with the region centred at {how}: {e}") from None
                 agent = _search_agent_class()(config, cloud, pose)
                 entry.agent, entry.config = agent, config
                 entry.settle()
                 created = True
+                inside = _diagnostics().points_inside(agent.region, cloud)
             else:
                 if center is not None:
                     raise InvalidInputError("region_center can only be set on the first UpdateSearchRegion")
-                entry.agent.update_region(cloud)
+                agent = entry.agent
+                inside = agent.update_region(cloud)
                 created = False
+            warnings = _diagnostics().region_update_warnings(agent, cloud, inside, pose)
+            _log_warnings(entry.robot_id, "UpdateSearchRegion", warnings)
             return agent_pb2.UpdateSearchRegionResponse(
-                state=_STATE_PB[entry.state], created=created, num_points=len(cloud)
+                state=_STATE_PB[entry.state], created=created, num_points=len(cloud),
+                num_points_inside=inside, warnings=warnings,
             )
 
     def CreatePlanner(self, request, context):
@@ -160,17 +183,25 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
         with entry.lock:
             self._alive(entry)
             agent = entry.require_agent()
-            planned = None
+            planned = aborted = None
             if result is not None:
                 flight = entry.require_in_flight(result.action_id)
                 if result.status == observation_pb2.ACTION_STATUS_FINISHED:
                     planned = flight.planned
+                else:
+                    aborted = flight.planned
+            unfound = [oid for oid in agent.object_ids if oid not in set(agent.found)]
             summary = agent.update(pose, detections, objects_found=found, action=planned)
+            if aborted is not None:
+                agent.mark_unreachable(aborted)
             if result is not None:
                 entry.in_flight = None
+            warnings = _diagnostics().observation_warnings(agent, pose, detections, unfound)
+            _log_warnings(entry.robot_id, "ProcessObservation", warnings)
             entry.settle()
             resp = observation_pb2.ProcessObservationResponse(
-                found=list(agent.found), done=bool(agent.done), num_visible=int(summary.num_visible)
+                found=list(agent.found), done=bool(agent.done), num_visible=int(summary.num_visible),
+                warnings=warnings,
             )
             for oid in agent.object_ids:
                 resp.objects.add(object_id=oid, num_labeled=int(summary.num_labeled.get(oid, 0)))
@@ -197,7 +228,10 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
             entry.in_flight = InFlight(action_id=action_id, planned=planned)
             entry.settle()
             stats = getattr(planned, "stats", {}) or {}
+            warnings = _diagnostics().plan_warnings(agent)
+            _log_warnings(entry.robot_id, "PlanAction", warnings)
             return action_pb2.PlanActionResponse(
+                warnings=warnings,
                 action=C.action_to_proto(action_id, planned),
                 stats=action_pb2.PlanStats(
                     num_sims=int(stats.get("num_sims", 0)),

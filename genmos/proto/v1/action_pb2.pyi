@@ -64,9 +64,11 @@ class PlanActionRequest(_message.Message):
     def __init__(self, robot_id: _Optional[str] = ...) -> None: ...
 
 class PlanActionResponse(_message.Message):
-    __slots__ = ("action", "stats")
+    __slots__ = ("action", "stats", "warnings")
     ACTION_FIELD_NUMBER: _ClassVar[int]
     STATS_FIELD_NUMBER: _ClassVar[int]
+    WARNINGS_FIELD_NUMBER: _ClassVar[int]
     action: Action
     stats: PlanStats
-    def __init__(self, action: _Optional[_Union[Action, _Mapping]] = ..., stats: _Optional[_Union[PlanStats, _Mapping]] = ...) -> None: ...
+    warnings: _containers.RepeatedScalarFieldContainer[str]
+    def __init__(self, action: _Optional[_Union[Action, _Mapping]] = ..., stats: _Optional[_Union[PlanStats, _Mapping]] = ..., warnings: _Optional[_Iterable[str]] = ...) -> None: ...

@@ -88,14 +88,18 @@ class UpdateSearchRegionRequest(_message.Message):
     def __init__(self, robot_id: _Optional[str] = ..., cloud: _Optional[_Union[_geometry_pb2.PointCloud, _Mapping]] = ..., camera_pose: _Optional[_Union[_geometry_pb2.Pose, _Mapping]] = ..., region_center: _Optional[_Union[_geometry_pb2.Vec3, _Mapping]] = ...) -> None: ...
 
 class UpdateSearchRegionResponse(_message.Message):
-    __slots__ = ("state", "created", "num_points")
+    __slots__ = ("state", "created", "num_points", "num_points_inside", "warnings")
     STATE_FIELD_NUMBER: _ClassVar[int]
     CREATED_FIELD_NUMBER: _ClassVar[int]
     NUM_POINTS_FIELD_NUMBER: _ClassVar[int]
+    NUM_POINTS_INSIDE_FIELD_NUMBER: _ClassVar[int]
+    WARNINGS_FIELD_NUMBER: _ClassVar[int]
     state: AgentState
     created: bool
     num_points: int
-    def __init__(self, state: _Optional[_Union[AgentState, str]] = ..., created: _Optional[bool] = ..., num_points: _Optional[int] = ...) -> None: ...
+    num_points_inside: int
+    warnings: _containers.RepeatedScalarFieldContainer[str]
+    def __init__(self, state: _Optional[_Union[AgentState, str]] = ..., created: _Optional[bool] = ..., num_points: _Optional[int] = ..., num_points_inside: _Optional[int] = ..., warnings: _Optional[_Iterable[str]] = ...) -> None: ...
 
 class CreatePlannerRequest(_message.Message):
     __slots__ = ("robot_id", "type", "planning_time", "num_sims", "max_depth", "discount", "exploration_const", "rollout_policy", "find_facing_tol_deg")

@@ -27,15 +27,15 @@ from genmos.proto.v1 import geometry_pb2 as genmos_dot_v1_dot_geometry__pb2
 from google.protobuf import timestamp_pb2 as google_dot_protobuf_dot_timestamp__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1bgenmos/v1/observation.proto\x12\tgenmos.v1\x1a\x18genmos/v1/geometry.proto\x1a\x1fgoogle/protobuf/timestamp.proto\"H\n\tDetection\x12\r\n\x05label\x18\x01 \x01(\t\x12\r\n\x05score\x18\x02 \x01(\x01\x12\x1d\n\x03\x62ox\x18\x03 \x01(\x0b\x32\x10.genmos.v1.Box3D\"J\n\x0c\x41\x63tionResult\x12\x11\n\taction_id\x18\x01 \x01(\t\x12\'\n\x06status\x18\x02 \x01(\x0e\x32\x17.genmos.v1.ActionStatus\"\x8a\x02\n\x19ProcessObservationRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\x12$\n\x0b\x63\x61mera_pose\x18\x02 \x01(\x0b\x32\x0f.genmos.v1.Pose\x12(\n\ndetections\x18\x03 \x03(\x0b\x32\x14.genmos.v1.Detection\x12\x15\n\robjects_found\x18\x04 \x03(\t\x12.\n\raction_result\x18\x05 \x01(\x0b\x32\x17.genmos.v1.ActionResult\x12\x19\n\x11return_fov_voxels\x18\x06 \x01(\x08\x12)\n\x05stamp\x18\x07 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\"B\n\x18ObjectObservationSummary\x12\x11\n\tobject_id\x18\x01 \x01(\t\x12\x13\n\x0bnum_labeled\x18\x02 \x01(\r\"\xad\x01\n\x1aProcessObservationResponse\x12\x34\n\x07objects\x18\x01 \x03(\x0b\x32#.genmos.v1.ObjectObservationSummary\x12\r\n\x05\x66ound\x18\x02 \x03(\t\x12\x0c\n\x04\x64one\x18\x03 \x01(\x08\x12\'\n\nfov_voxels\x18\x04 \x01(\x0b\x32\x13.genmos.v1.VoxelSet\x12\x13\n\x0bnum_visible\x18\x05 \x01(\r*d\n\x0c\x41\x63tionStatus\x12\x1d\n\x19\x41\x43TION_STATUS_UNSPECIFIED\x10\x00\x12\x1a\n\x16\x41\x43TION_STATUS_FINISHED\x10\x01\x12\x19\n\x15\x41\x43TION_STATUS_ABORTED\x10\x02\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1bgenmos/v1/observation.proto\x12\tgenmos.v1\x1a\x18genmos/v1/geometry.proto\x1a\x1fgoogle/protobuf/timestamp.proto\"H\n\tDetection\x12\r\n\x05label\x18\x01 \x01(\t\x12\r\n\x05score\x18\x02 \x01(\x01\x12\x1d\n\x03\x62ox\x18\x03 \x01(\x0b\x32\x10.genmos.v1.Box3D\"J\n\x0c\x41\x63tionResult\x12\x11\n\taction_id\x18\x01 \x01(\t\x12\'\n\x06status\x18\x02 \x01(\x0e\x32\x17.genmos.v1.ActionStatus\"\x8a\x02\n\x19ProcessObservationRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\x12$\n\x0b\x63\x61mera_pose\x18\x02 \x01(\x0b\x32\x0f.genmos.v1.Pose\x12(\n\ndetections\x18\x03 \x03(\x0b\x32\x14.genmos.v1.Detection\x12\x15\n\robjects_found\x18\x04 \x03(\t\x12.\n\raction_result\x18\x05 \x01(\x0b\x32\x17.genmos.v1.ActionResult\x12\x19\n\x11return_fov_voxels\x18\x06 \x01(\x08\x12)\n\x05stamp\x18\x07 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\"B\n\x18ObjectObservationSummary\x12\x11\n\tobject_id\x18\x01 \x01(\t\x12\x13\n\x0bnum_labeled\x18\x02 \x01(\r\"\xbf\x01\n\x1aProcessObservationResponse\x12\x34\n\x07objects\x18\x01 \x03(\x0b\x32#.genmos.v1.ObjectObservationSummary\x12\r\n\x05\x66ound\x18\x02 \x03(\t\x12\x0c\n\x04\x64one\x18\x03 \x01(\x08\x12\'\n\nfov_voxels\x18\x04 \x01(\x0b\x32\x13.genmos.v1.VoxelSet\x12\x13\n\x0bnum_visible\x18\x05 \x01(\r\x12\x10\n\x08warnings\x18\x06 \x03(\t*d\n\x0c\x41\x63tionStatus\x12\x1d\n\x19\x41\x43TION_STATUS_UNSPECIFIED\x10\x00\x12\x1a\n\x16\x41\x43TION_STATUS_FINISHED\x10\x01\x12\x19\n\x15\x41\x43TION_STATUS_ABORTED\x10\x02\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
 _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'genmos.v1.observation_pb2', _globals)
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
-  _globals['_ACTIONSTATUS']._serialized_start=764
-  _globals['_ACTIONSTATUS']._serialized_end=864
+  _globals['_ACTIONSTATUS']._serialized_start=782
+  _globals['_ACTIONSTATUS']._serialized_end=882
   _globals['_DETECTION']._serialized_start=101
   _globals['_DETECTION']._serialized_end=173
   _globals['_ACTIONRESULT']._serialized_start=175
@@ -45,5 +45,5 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_OBJECTOBSERVATIONSUMMARY']._serialized_start=520
   _globals['_OBJECTOBSERVATIONSUMMARY']._serialized_end=586
   _globals['_PROCESSOBSERVATIONRESPONSE']._serialized_start=589
-  _globals['_PROCESSOBSERVATIONRESPONSE']._serialized_end=762
+  _globals['_PROCESSOBSERVATIONRESPONSE']._serialized_end=780
 # @@protoc_insertion_point(module_scope)

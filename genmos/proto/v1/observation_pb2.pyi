@@ -66,15 +66,17 @@ class ObjectObservationSummary(_message.Message):
     def __init__(self, object_id: _Optional[str] = ..., num_labeled: _Optional[int] = ...) -> None: ...
 
 class ProcessObservationResponse(_message.Message):
-    __slots__ = ("objects", "found", "done", "fov_voxels", "num_visible")
+    __slots__ = ("objects", "found", "done", "fov_voxels", "num_visible", "warnings")
     OBJECTS_FIELD_NUMBER: _ClassVar[int]
     FOUND_FIELD_NUMBER: _ClassVar[int]
     DONE_FIELD_NUMBER: _ClassVar[int]
     FOV_VOXELS_FIELD_NUMBER: _ClassVar[int]
     NUM_VISIBLE_FIELD_NUMBER: _ClassVar[int]
+    WARNINGS_FIELD_NUMBER: _ClassVar[int]
     objects: _containers.RepeatedCompositeFieldContainer[ObjectObservationSummary]
     found: _containers.RepeatedScalarFieldContainer[str]
     done: bool
     fov_voxels: _geometry_pb2.VoxelSet
     num_visible: int
-    def __init__(self, objects: _Optional[_Iterable[_Union[ObjectObservationSummary, _Mapping]]] = ..., found: _Optional[_Iterable[str]] = ..., done: _Optional[bool] = ..., fov_voxels: _Optional[_Union[_geometry_pb2.VoxelSet, _Mapping]] = ..., num_visible: _Optional[int] = ...) -> None: ...
+    warnings: _containers.RepeatedScalarFieldContainer[str]
+    def __init__(self, objects: _Optional[_Iterable[_Union[ObjectObservationSummary, _Mapping]]] = ..., found: _Optional[_Iterable[str]] = ..., done: _Optional[bool] = ..., fov_voxels: _Optional[_Union[_geometry_pb2.VoxelSet, _Mapping]] = ..., num_visible: _Optional[int] = ..., warnings: _Optional[_Iterable[str]] = ...) -> None: ...

@@ -286,8 +286,8 @@ class SearchAgent:
         return sorted(self._unreachable)
 
     def _occupancy_near(self, node: int) -> bytes:
-        """The occupied cells within inflation + 1 cell of ``node`` (its "occupancy there")."""
-        r = int(np.ceil(self.occupancy.inflation / self.region.res)) + 1
+        """The occupied cells within inflation + 2 cells of ``node`` (its "occupancy there")."""
+        r = int(np.ceil(self.occupancy.inflation / self.region.res)) + 2
         c = np.floor(self.graph.positions_grid[node]).astype(np.int64)
         S = self.region.octree_size
         lo, hi = np.clip(c - r, 0, S), np.clip(c + r + 1, 0, S)

@@ -65,13 +65,17 @@ def points_inside(region: SearchRegion, cloud: np.ndarray) -> int:
 
 def cloud_warnings(region: SearchRegion, cloud: np.ndarray, num_inside: int) -> list[str]:
     """``cloud_outside_region`` when fewer than half of ``cloud``'s points are inside G*, with the
-    cloud's extent and, if scaling by 1/1000 or 1/100 would put most points inside, that unit."""
+    cloud's extent and, if scaling by 1/1000 or 1/100 would put most points inside (and still
+    span a tenth of the region), that unit."""
     n = int(cloud.shape[0])
     if n == 0 or num_inside >= 0.5 * n:
         return []
     lo, hi = cloud.min(axis=0), cloud.max(axis=0)
     hint = ""
+    extent = float((hi - lo).max())
     for scale, unit in ((1e-3, "millimetres"), (1e-2, "centimetres")):
+        if extent * scale < 0.1 * float(region.region_size.min()):
+            continue  # scaled, the cloud would shrink to a dot: not a unit mistake
         k = points_inside(region, cloud.astype(np.float64) * scale)
         if k >= 0.5 * n and k > 2 * num_inside:
             hint = (f" Scaled by {scale:g}, {100.0 * k / n:.0f}% would be inside: the cloud is probably in "

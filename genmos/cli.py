@@ -1,4 +1,4 @@
-"""The ``genmos`` command line: ``serve | sim | bench | demo``.
+"""The ``genmos`` command line: ``serve | sim | bench | demo | config-docs``.
 
 Each subcommand lives in its own module and is imported only when used, so
 ``genmos bench octree`` does not pay for gRPC and ``genmos serve`` does not
@@ -16,6 +16,7 @@ _COMMANDS = {
     "serve": ("genmos.server.main", "run the GenMOS gRPC server"),
     "sim": ("genmos.sim.cli", "run simulated search trials against a server"),
     "demo": ("genmos.sim.demo", "one simulated search end to end, with a picture"),
+    "config-docs": ("genmos.config_docs", "write docs/config.md (the agent config reference) from the schema"),
 }
 # ``genmos bench NAME``: NAME -> module with ``add_arguments(parser)`` and ``run(args) -> int``
 _BENCHES = {

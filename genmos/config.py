@@ -69,11 +69,11 @@ class SearchRegionConfig(_Strict):
 
 
 class UniformPrior(_Strict):
-    type: Literal["uniform"] = "uniform"
+    type: Literal["uniform"] = Field("uniform", description="prior kind: uniform over the search space")
 
 
 class OccupancyPrior(_Strict):
-    type: Literal["occupancy"] = "occupancy"
+    type: Literal["occupancy"] = Field("occupancy", description="prior kind: more mass near occupied space (thesis)")
     level: int = Field(2, ge=0, le=7, description="octree level whose occupied nodes get extra mass (thesis: 2)")
     weight: float = Field(100.0, gt=0, description="value factor of an occupied node: weight x (2^level)^3")
 
@@ -90,12 +90,12 @@ class PriorBox(_Strict):
 
 
 class BoxesPrior(_Strict):
-    type: Literal["boxes"] = "boxes"
+    type: Literal["boxes"] = Field("boxes", description="prior kind: weighted boxes")
     boxes: list[PriorBox] = Field(min_length=1, description="boxes with weights; cells outside get weight 1")
 
 
 class GroundtruthPrior(_Strict):
-    type: Literal["groundtruth"] = "groundtruth"
+    type: Literal["groundtruth"] = Field("groundtruth", description="prior kind: all mass at the true position (benchmarks only)")
     position: Vec3 = Field(description="true object position, world m (benchmarks only)")
 
 
@@ -215,14 +215,20 @@ class PlannerConfig(_Strict):
 class AgentConfig(_Strict):
     """Everything CreateAgent needs for one robot."""
 
-    search_region: SearchRegionConfig = Field(default_factory=SearchRegionConfig)
+    search_region: SearchRegionConfig = Field(
+        default_factory=SearchRegionConfig, description="the search region box and its octree"
+    )
     objects: list[ObjectConfig] = Field(min_length=1, description="target objects")
     detectors: dict[str, DetectorConfig] = Field(
         default_factory=dict, description="detector per object id; missing ids use the defaults"
     )
-    view_graph: ViewGraphConfig = Field(default_factory=ViewGraphConfig)
-    reward: RewardConfig = Field(default_factory=RewardConfig)
-    planner: PlannerConfig = Field(default_factory=PlannerConfig)
+    view_graph: ViewGraphConfig = Field(
+        default_factory=ViewGraphConfig, description="view position graph sampling and the camera's reach"
+    )
+    reward: RewardConfig = Field(default_factory=RewardConfig, description="rewards and costs of the POMDP")
+    planner: PlannerConfig = Field(
+        default_factory=PlannerConfig, description="planner type and hyper-parameters (CreatePlanner may override)"
+    )
     seed: int = Field(0, ge=0, description="seed of the agent's numpy Generator")
 
     @model_validator(mode="after")

@@ -131,6 +131,16 @@ def camera_to_optical(pose: Pose) -> Pose:
     return Pose(tuple(pose.position), matrix_to_quat(r))
 
 
+# --- points --------------------------------------------------------------------------------------
+def transform_points(world_tform_frame: Pose, points) -> np.ndarray:
+    """(N, 3) float64 world points of ``points`` (N, 3) given in the frame whose world pose is
+    ``world_tform_frame`` (e.g. a depth cloud in the optical frame with ``camera_to_optical(pose)``)."""
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"points must be an (N, 3) array, got shape {p.shape}")
+    return p @ quat_to_matrix(world_tform_frame.orientation).T + _vec3(world_tform_frame.position, "position")
+
+
 # --- reach ----------------------------------------------------------------------------------------
 def clip_to_reach(
     goal_pose: Pose,

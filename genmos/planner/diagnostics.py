@@ -65,8 +65,9 @@ def points_inside(region: SearchRegion, cloud: np.ndarray) -> int:
 
 def cloud_warnings(region: SearchRegion, cloud: np.ndarray, num_inside: int) -> list[str]:
     """``cloud_outside_region`` when fewer than half of ``cloud``'s points are inside G*, with the
-    cloud's extent and, if scaling by 1/1000 or 1/100 would put most points inside (and still
-    span a tenth of the region), that unit."""
+    cloud's extent and a unit hint: millimetres / centimetres when scaling by 1/1000 or 1/100 would
+    put most points inside (and still span a tenth of the region), or millimetres when the cloud
+    spans over 100x the region's largest side."""
     n = int(cloud.shape[0])
     if n == 0 or num_inside >= 0.5 * n:
         return []
@@ -81,6 +82,10 @@ def cloud_warnings(region: SearchRegion, cloud: np.ndarray, num_inside: int) -> 
             hint = (f" Scaled by {scale:g}, {100.0 * k / n:.0f}% would be inside: the cloud is probably in "
                     f"{unit}; send metres.")
             break
+    ratio = extent / float(region.region_size.max())
+    if not hint and ratio >= 100:
+        hint = (f" It spans {extent:.4g} units, {ratio:.0f}x the region's largest side: millimetres? (GenMOS "
+                "takes metres: divide by 1000 before transforming to the world frame.)")
     if not hint:
         hint = (" Units? (GenMOS takes metres.) Frame? (points must be in the world frame, z up: apply "
                 "world_tform_camera to a camera-frame cloud.) Or the region's center/size miss the scene"

@@ -125,3 +125,19 @@ def test_clip_to_a_rail_keeps_aim_at_the_goal_view_ray():
 def test_clip_refuses_inverted_reach():
     with pytest.raises(ValueError, match="exceeds"):
         clip_to_reach(Pose((0.0, 0.0, 0.0)), (1, 0, 0), (0, 1, 1))
+
+
+def test_transform_points_matches_scipy():
+    from genmos.client.geometry import transform_points
+
+    pts = RNG.uniform(-2, 2, size=(40, 3))
+    for q in Rotation.random(5, random_state=9).as_quat():
+        pose = Pose((0.3, -0.7, 1.2), tuple(q))
+        expected = Rotation.from_quat(q).apply(pts) + np.array(pose.position)
+        assert np.allclose(transform_points(pose, pts), expected, atol=1e-12)
+    # a point 1 m ahead of an optical frame lies 1 m along the camera's +x axis
+    cam = look_at((1.0, 2.0, 1.2), (1.0, 5.0, 1.2))
+    ahead = transform_points(camera_to_optical(cam), [[0.0, 0.0, 1.0]])[0]
+    assert np.allclose(ahead, (1.0, 3.0, 1.2))
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        transform_points(cam, [1.0, 2.0, 3.0])

@@ -9,7 +9,10 @@ fails (then the action is reported aborted, ``robot.stop()`` is called and
 the loop ends cleanly). A move the robot declines (``move_to`` returns False)
 is reported aborted with what the robot observes where it stopped. ``robot.stop()`` is called whenever the loop ends;
 the agent is deleted unless ``keep_agent``. Server errors propagate as
-:mod:`genmos.client.errors` exceptions after the same clean-up.
+:mod:`genmos.client.errors` exceptions after the same clean-up. The server's
+warnings are recorded per step; a warning saying the search cannot move
+(:data:`BLOCKING_WARNINGS`) that repeats ``stuck_after`` plans in a row ends
+the loop with reason "stuck".
 """
 
 from __future__ import annotations

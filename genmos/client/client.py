@@ -3,7 +3,8 @@
 World frame everywhere (meters, z up, quaternions x, y, z, w; a pose argument is
 anything :meth:`genmos.client.types.Pose.of` reads). The server's warnings
 (likely frame / unit / reach mistakes) are logged at WARNING on the
-``genmos.client`` logger and returned in the results. Every call has
+``genmos.client`` logger (a repeat of the same warning for the same robot
+only at DEBUG) and returned in the results. Every call has
 a deadline (``timeout`` s by default, ``plan_timeout`` for PlanAction) and
 raises :mod:`genmos.client.errors` exceptions (retryable vs persistent).
 This module imports only grpc, numpy, ``genmos.proto`` and ``genmos.client``.
@@ -113,19 +114,26 @@ def _stats(s: action_pb2.PlanStats) -> dict:
     }
 
 
-def _warnings(rpc: str, robot_id: str, warnings) -> tuple[str, ...]:
-    """The response's warnings, each logged at WARNING on ``genmos.client``."""
+def _warnings(rpc: str, robot_id: str, warnings, seen: set | None = None) -> tuple[str, ...]:
+    """The response's warnings, each logged at WARNING on ``genmos.client`` (with ``seen``, a
+    warning already logged for this robot is logged again only at DEBUG)."""
     out = tuple(warnings)
     for w in out:
-        log.warning("%s %s: %s", rpc, robot_id, w)
+        level = logging.WARNING
+        if seen is not None:
+            level = logging.DEBUG if (robot_id, w) in seen else logging.WARNING
+            if len(seen) >= 4096:  # bounded: a long run's varying texts are logged again
+                seen.clear()
+            seen.add((robot_id, w))
+        log.log(level, "%s %s: %s", rpc, robot_id, w)
     return out
 
 
-def action_from_pb(resp: action_pb2.PlanActionResponse, robot_id: str = "") -> Action:
+def action_from_pb(resp: action_pb2.PlanActionResponse, robot_id: str = "", seen: set | None = None) -> Action:
     a = resp.action
     kind = a.WhichOneof("kind")
     stats = _stats(resp.stats)
-    warnings = _warnings("PlanAction", robot_id, resp.warnings)
+    warnings = _warnings("PlanAction", robot_id, resp.warnings, seen)
     if kind == "move_viewpoint":
         m = a.move_viewpoint
         return MoveViewpoint(
@@ -197,6 +205,7 @@ class GenMOSClient:
             ],
         )
         self._stub = genmos_service_pb2_grpc.GenMOSStub(self._channel)
+        self._logged: set[tuple[str, str]] = set()  # (robot_id, warning) already logged at WARNING
 
     # --- plumbing ------------------------------------------------------------------------
     def _call(self, method: str, request, timeout: float | None):
@@ -239,7 +248,7 @@ class GenMOSClient:
         self,
         robot_id: str,
         cloud: np.ndarray,
-        camera_pose: Pose | Sequence[float] | None = None,
+        camera_pose: Pose | Sequence | None = None,
         region_center: Sequence[float] | None = None,
         timeout: float | None = None,
     ) -> RegionUpdate:
@@ -254,13 +263,13 @@ class GenMOSClient:
         return RegionUpdate(
             state=_state_name(resp.state), created=resp.created, num_points=resp.num_points,
             num_points_inside=resp.num_points_inside,
-            warnings=_warnings("UpdateSearchRegion", robot_id, resp.warnings),
+            warnings=_warnings("UpdateSearchRegion", robot_id, resp.warnings, self._logged),
         )
 
     def process_observation(
         self,
         robot_id: str,
-        camera_pose: Pose | Sequence[float],
+        camera_pose: Pose | Sequence,
         detections: Iterable[Detection] = (),
         objects_found: Iterable[str] = (),
         action_id: str | None = None,
@@ -290,7 +299,7 @@ class GenMOSClient:
             num_labeled={o.object_id: o.num_labeled for o in resp.objects},
             fov_voxels=fov,
             fov_edge_m=resp.fov_voxels.edge_m if fov is not None else 0.0,
-            warnings=_warnings("ProcessObservation", robot_id, resp.warnings),
+            warnings=_warnings("ProcessObservation", robot_id, resp.warnings, self._logged),
         )
 
     def create_planner(self, robot_id: str, type: str | None = None, timeout: float | None = None, **params) -> str:
@@ -327,7 +336,7 @@ class GenMOSClient:
             "PlanAction", action_pb2.PlanActionRequest(robot_id=robot_id),
             self.plan_timeout if timeout is None else timeout,
         )
-        return action_from_pb(resp, robot_id)
+        return action_from_pb(resp, robot_id, self._logged)
 
     def listen_server(self, robot_id: str, timeout: float | None = None) -> ServerEventStream:
         """ListenServer: a stream of ServerEvent until the agent is deleted or ``cancel()``.

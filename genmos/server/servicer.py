@@ -69,9 +69,17 @@ def _check_object_ids(ids, known, name: str) -> list[str]:
     return ids
 
 
-def _log_warnings(robot_id: str, rpc: str, warnings: list[str]) -> None:
+def _warnings(robot_id: str, rpc: str, fn, *args) -> list[str]:
+    """``fn(*args)``'s warning strings, logged at INFO; a failure of the checks is logged and gives
+    none (a warning never fails a request the agent has accepted)."""
+    try:
+        warnings = fn(*args)
+    except Exception:  # noqa: BLE001 - diagnostics are advisory
+        log.exception("%s %s: computing warnings failed", rpc, robot_id)
+        return []
     for w in warnings:
         log.info("%s %s warning: %s", rpc, robot_id, w)
+    return warnings
 
 
 def _event_pb(ev: Event) -> agent_pb2.ListenServerResponse:
@@ -133,8 +141,9 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
                 agent = entry.agent
                 inside = agent.update_region(cloud)
                 created = False
-            warnings = _diagnostics().region_update_warnings(agent, cloud, inside, pose)
-            _log_warnings(entry.robot_id, "UpdateSearchRegion", warnings)
+            warnings = _warnings(
+                entry.robot_id, "UpdateSearchRegion", _diagnostics().region_update_warnings, agent, cloud, inside, pose
+            )
             return agent_pb2.UpdateSearchRegionResponse(
                 state=_STATE_PB[entry.state], created=created, num_points=len(cloud),
                 num_points_inside=inside, warnings=warnings,
@@ -191,13 +200,15 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
                 else:
                     aborted = flight.planned
             unfound = [oid for oid in agent.object_ids if oid not in set(agent.found)]
+            warnings = _warnings(
+                entry.robot_id, "ProcessObservation", _diagnostics().observation_warnings, agent, pose, detections,
+                unfound,
+            )
             summary = agent.update(pose, detections, objects_found=found, action=planned)
             if aborted is not None:
                 agent.mark_unreachable(aborted)
             if result is not None:
                 entry.in_flight = None
-            warnings = _diagnostics().observation_warnings(agent, pose, detections, unfound)
-            _log_warnings(entry.robot_id, "ProcessObservation", warnings)
             entry.settle()
             resp = observation_pb2.ProcessObservationResponse(
                 found=list(agent.found), done=bool(agent.done), num_visible=int(summary.num_visible),
@@ -224,12 +235,11 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
                 # the client left (cancelled / deadline): nobody will execute or report this action
                 log.info("PlanAction for %s abandoned by its client after %.2f s", entry.robot_id, elapsed)
                 return action_pb2.PlanActionResponse()
+            warnings = _warnings(entry.robot_id, "PlanAction", _diagnostics().plan_warnings, agent)
             action_id = entry.new_action_id()
             entry.in_flight = InFlight(action_id=action_id, planned=planned)
             entry.settle()
             stats = getattr(planned, "stats", {}) or {}
-            warnings = _diagnostics().plan_warnings(agent)
-            _log_warnings(entry.robot_id, "PlanAction", warnings)
             return action_pb2.PlanActionResponse(
                 warnings=warnings,
                 action=C.action_to_proto(action_id, planned),

@@ -60,6 +60,12 @@ def test_wxyz_quaternion_warns_camera_rolled(client, agent, caplog):
     msg = next(w for w in res.warnings if w.startswith("camera_rolled"))
     assert "(w, x, y, z)" in msg and "quat_wxyz_to_xyzw" in msg
     assert any("camera_rolled" in r.getMessage() and r.levelno == logging.WARNING for r in caplog.records)
+    caplog.clear()
+    with caplog.at_level(logging.DEBUG, logger="genmos.client"):
+        again = client.process_observation(agent, wrong)
+    assert again.warnings == res.warnings  # returned every time, logged at WARNING once
+    rolled = [r for r in caplog.records if "camera_rolled" in r.getMessage()]
+    assert rolled and all(r.levelno == logging.DEBUG for r in rolled)
 
 
 def test_wxyz_quaternion_of_a_yaw_180_camera_drops_its_detection_with_a_warning(client, agent):

@@ -13,11 +13,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from genmos.client.geometry import camera_to_optical, quat_from_yaw_pitch, quat_to_matrix  # noqa: E402
-from genmos.client.types import Pose  # noqa: E402
+from genmos.client.geometry import camera_to_optical, quat_from_yaw_pitch, quat_to_matrix
+from genmos.client.types import Pose
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "images" / "frames.png"
 COLORS = ("tab:red", "tab:green", "tab:blue")

@@ -12,10 +12,9 @@ This module imports only grpc, numpy, ``genmos.proto`` and ``genmos.client``.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
-
-import logging
 
 import grpc
 import numpy as np

@@ -6,7 +6,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
 _ORDER_HINT = (
     "GenMOS poses are (position (x, y, z) m, orientation quaternion (x, y, z, w)); "
     "convert a (w, x, y, z) quaternion with genmos.client.geometry.quat_wxyz_to_xyzw and yaw/pitch "

@@ -173,6 +173,19 @@ def detection_warnings(region: SearchRegion, cameras: dict, pose7, detections: S
         if box_overlap(region, keys_of[cam], d).any():
             continue
         c = np.asarray(d.box_center, dtype=np.float64)
+        Rb = np.eye(3) if d.box_quat is None else quat_to_matrix(d.box_quat)
+        corners = c + (np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+                       * np.asarray(d.box_size, dtype=np.float64) / 2) @ Rb.T
+        in_region = bool(region.world_to_grid(c[None])[1][0])
+        if in_region and cam.in_frustum_camera((corners - p[:3]) @ R).any():
+            out.append(warning(
+                "detection_outside_frustum",
+                f"the box detection of {d.label!r} at {_fmt(c)} only grazes the frustum's edge (no frustum cell "
+                "centre lies in the box), so it was dropped; a partly visible object at the image border does "
+                "this. If it happens often, check that fov_deg (horizontal), aspect, near and far match the "
+                "real camera.",
+            ))
+            continue
         q = (c - p[:3]) @ R  # camera coordinates: x forward, y left, z up
         dist = float(np.linalg.norm(q))
         off = float(np.degrees(np.arccos(np.clip(q[0] / dist, -1, 1)))) if dist > 1e-9 else 0.0
@@ -186,7 +199,7 @@ def detection_warnings(region: SearchRegion, cameras: dict, pose7, detections: S
             where = f"{q[0] - cam.far:.2f} m beyond the far plane ({cam.far:g} m)"
         elif q[0] < cam.near:
             where = f"{cam.near - q[0]:.2f} m short of the near plane ({cam.near:g} m)"
-        elif not region.world_to_grid(c[None])[1][0]:
+        elif not in_region:
             where = "in front of the camera but outside the search region"
         else:
             yaw = float(np.degrees(np.arctan2(q[1], q[0])))

@@ -74,7 +74,7 @@ def _warnings(robot_id: str, rpc: str, fn, *args) -> list[str]:
     none (a warning never fails a request the agent has accepted)."""
     try:
         warnings = fn(*args)
-    except Exception:  # noqa: BLE001 - diagnostics are advisory
+    except Exception:
         log.exception("%s %s: computing warnings failed", rpc, robot_id)
         return []
     for w in warnings:

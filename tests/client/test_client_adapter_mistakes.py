@@ -13,7 +13,12 @@ from client_robots import ONE_CUP_YAML, BoxWorldRobot
 
 from genmos.client import errors as CE
 from genmos.client.client import GenMOSClient
-from genmos.client.geometry import camera_to_optical, look_at, quat_from_yaw_pitch, quat_xyzw_to_wxyz
+from genmos.client.geometry import (
+    camera_to_optical,
+    look_at,
+    quat_from_yaw_pitch,
+    quat_xyzw_to_wxyz,
+)
 from genmos.client.loop import SearchLoop
 from genmos.client.types import Box3D, Detection, Pose
 
@@ -202,3 +207,16 @@ def test_a_rail_reach_box_is_accepted_and_nodes_lie_on_it(client):
     assert len(nodes) >= 3
     assert np.allclose(nodes[:, 1], -1.2) and np.allclose(nodes[:, 2], 1.2, atol=1e-6)
     assert (np.abs(nodes[:, 0]) <= 0.5 + 1e-6).all()
+
+
+def test_a_box_grazing_the_frustum_edge_is_not_blamed_on_frames(client, agent):
+    # START looks from (-1.2, -1.2, 1.0) toward (0, 0, 0.6); a 0.3 m box whose centre is 0.2 m outside
+    # the 30 deg half-angle: a corner is in the frustum, no frustum cell centre is in the box
+    fwd = np.array([1.2, 1.2, -0.4]) / np.linalg.norm([1.2, 1.2, -0.4])
+    left = np.array([-1.0, 1.0, 0.0]) / np.sqrt(2)
+    center = np.array(START.position) + 1.2 * fwd + (1.2 * np.tan(np.radians(30)) + 0.2) * left
+    det = Detection("cup", 0.9, Box3D(Pose(tuple(center)), (0.3, 0.3, 0.3)))
+    res = client.process_observation(agent, START, [det])
+    assert res.num_labeled["cup"] == 0
+    msg = next(w for w in res.warnings if w.startswith("detection_outside_frustum"))
+    assert "grazes the frustum's edge" in msg and "frame mistake" not in msg

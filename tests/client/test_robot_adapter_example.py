@@ -15,7 +15,12 @@ import numpy as np
 import pytest
 
 from genmos.client.client import GenMOSClient
-from genmos.client.geometry import camera_to_optical, quat_from_yaw_pitch, quat_to_matrix, quat_xyzw_to_wxyz
+from genmos.client.geometry import (
+    camera_to_optical,
+    quat_from_yaw_pitch,
+    quat_to_matrix,
+    quat_xyzw_to_wxyz,
+)
 from genmos.client.loop import SearchLoop
 from genmos.client.types import Pose
 from genmos.sim.robot import SimWorld
@@ -43,7 +48,7 @@ detector: {true_positive: 1.0, false_positive: 0.0, boxes: true, occlusion: true
 
 
 def _block(marker: str, lang: str) -> str:
-    m = re.search(rf"<!-- {marker} -->\n```{lang}\n(.*?)\n```", DOC.read_text(), re.S)
+    m = re.search(rf"<!-- {marker} -->\n```{lang}\n(.*?)\n```", DOC.read_text(), re.DOTALL)
     assert m, f"docs/robot-adapter.md has no ```{lang} block after <!-- {marker} -->"
     return m.group(1) + "\n"
 
@@ -64,12 +69,12 @@ class SimulatedRig:
     """The rig driver's API, simulated: state is (rail m, pan rad, tilt rad); outputs are in mm in
     the optical frame. Moves outside the rail or the tilt limits are refused (False)."""
 
-    def __init__(self, example, pan=np.radians(137), tilt=np.radians(20)):
+    def __init__(self, example, pan_deg: float = 137.0, tilt_deg: float = 20.0):
         scene = load_scene("shelf.yaml", SHELF_SCENE)
         self.world = SimWorld(scene, {o.id: np.asarray(o.position) for o in scene.objects}, res=0.05)
         self.sizes = {o.id: tuple(o.size) for o in scene.objects}
         self.ex = example
-        self.rail, self.pan, self.tilt = 0.0, float(pan), float(tilt)
+        self.rail, self.pan, self.tilt = 0.0, float(np.radians(pan_deg)), float(np.radians(tilt_deg))
         self.moves = 0
         self.stopped = False
 
@@ -170,7 +175,7 @@ def test_a_wxyz_quaternion_warns(address, example, config_yaml):
             return Pose(p.position, quat_xyzw_to_wxyz(p.orientation))
 
     # start looking at the mug, so its detection is checked against the wrong pose
-    rig = SimulatedRig(example, pan=np.radians(70), tilt=np.radians(30))
+    rig = SimulatedRig(example, pan_deg=70.0, tilt_deg=30.0)
     rig.rail = 1.0
     assert any(oid == "mug" for oid, *_ in rig.detect())
     result = _run_broken(address, Wxyz(rig), config_yaml, steps=1)

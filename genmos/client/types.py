@@ -38,14 +38,25 @@ class Pose:
     """A world-frame pose: ``position`` (x, y, z) m, ``orientation`` unit quaternion (x, y, z, w).
 
     Fields are stored as float tuples; a wrong count raises ValueError naming the expected order.
-    :meth:`of` also takes a ``(position, quaternion)`` pair, 7 numbers or a ROS-style message.
+    ``Pose((position, quaternion))`` takes a ROS-style pair; :meth:`of` also takes 7 numbers or a
+    ROS-style message.
     """
 
     position: tuple[float, float, float]
     orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "position", _numbers(self.position, 3, "position (x, y, z)"))
+        pos = self.position
+        if isinstance(pos, (tuple, list)) and len(pos) == 2 and all(np.ndim(v) == 1 for v in pos):
+            if (np.size(pos[0]), np.size(pos[1])) == (3, 4):  # Pose((position, quaternion)), ROS style
+                if tuple(self.orientation) != (0.0, 0.0, 0.0, 1.0):
+                    raise ValueError("give a (position, quaternion) pair or position and orientation, not both")
+                object.__setattr__(self, "orientation", pos[1])
+                pos = pos[0]
+            elif (np.size(pos[0]), np.size(pos[1])) == (4, 3):
+                raise ValueError(f"got a (4 numbers, 3 numbers) pair: (quaternion, position)? Pass (position, "
+                                 f"quaternion); {_ORDER_HINT}")
+        object.__setattr__(self, "position", _numbers(pos, 3, "position (x, y, z)"))
         object.__setattr__(self, "orientation", _numbers(self.orientation, 4, "orientation (x, y, z, w)"))
 
     @classmethod

@@ -175,7 +175,9 @@ def test_octree_cube_smaller_than_the_region_is_refused(client):
 def test_ros_style_position_quaternion_pair(client, agent):
     pair = ((-1.2, -1.2, 1.0), (0.0, 0.0, 0.0, 1.0))
     assert client.process_observation(agent, pair).num_visible > 0
-    assert Pose.of(pair) == Pose((-1.2, -1.2, 1.0))
+    assert Pose.of(pair) == Pose((-1.2, -1.2, 1.0)) == Pose(pair)
+    with pytest.raises(ValueError, match=r"\(quaternion, position\)\?"):
+        Pose((pair[1], pair[0]))
     with pytest.raises(ValueError, match=r"\(quaternion, position\)\? Pass \(position, quaternion\)"):
         client.process_observation(agent, (pair[1], pair[0]))
     with pytest.raises(ValueError, match=r"orientation \(x, y, z, w\) must be 4 numbers.*Euler angles"):

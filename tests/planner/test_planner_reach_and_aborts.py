@@ -67,6 +67,8 @@ def test_reach_box_outside_the_region_says_so(scene):
 def _agent(planner="greedy"):
     cfg = two_tables_config("uniform", {"type": planner, "num_sims": 50, "max_depth": 4})
     cfg["objects"] = cfg["objects"][:1]
+    cfg["search_region"] = {**cfg["search_region"], "octree_size": 16, "res": 0.2}  # 3.2 m, coarse: fast
+    cfg["view_graph"] = {"num_nodes": 6, "sep": 0.4, "num_candidates": 150}
     return make_agent(cfg)
 
 

@@ -181,3 +181,13 @@ def test_a_wxyz_quaternion_warns(address, example, config_yaml):
     result = _run_broken(address, Wxyz(rig), config_yaml, steps=1)
     codes = {x.split(":", 1)[0] for x in _all_warnings(result)}
     assert "camera_rolled" in codes and "detection_outside_frustum" in codes
+
+
+def test_every_warning_code_is_documented_and_the_loop_knows_the_blocking_ones():
+    from genmos.client.loop import BLOCKING_WARNINGS
+    from genmos.planner.diagnostics import BLOCKING, CODES
+
+    text = DOC.read_text()
+    for code in CODES:
+        assert f"| `{code}` |" in text, f"warning code {code} is not in the table of docs/robot-adapter.md"
+    assert set(BLOCKING_WARNINGS) == set(BLOCKING)

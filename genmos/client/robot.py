@@ -4,7 +4,8 @@ The simulator (``genmos.sim``) and every robot client (``clients/*``)
 implement it; :class:`genmos.client.loop.SearchLoop` drives it. All poses
 are world-frame; the camera looks along its +x axis with z up
 (:mod:`genmos.client.geometry` converts from optical frames and other
-quaternion orders).
+quaternion orders). docs/robot-adapter.md is the how-to: types, frames,
+units, the server's warnings and a worked example.
 
 Optional, outside the protocol: a robot may also define
 ``camera_images(self) -> dict[str, numpy.ndarray]`` (image name -> HxWx3

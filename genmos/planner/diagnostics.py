@@ -74,7 +74,7 @@ def cloud_warnings(region: SearchRegion, cloud: np.ndarray, num_inside: int) -> 
     lo, hi = cloud.min(axis=0), cloud.max(axis=0)
     hint = ""
     extent = float((hi - lo).max())
-    for scale, unit in ((1e-3, "millimetres"), (1e-2, "centimetres")):
+    for scale, unit in ((1e-2, "centimetres"), (1e-3, "millimetres")):  # least shrinking first
         if extent * scale < 0.1 * float(region.region_size.min()):
             continue  # scaled, the cloud would shrink to a dot: not a unit mistake
         k = points_inside(region, cloud.astype(np.float64) * scale)
@@ -99,13 +99,14 @@ def cloud_warnings(region: SearchRegion, cloud: np.ndarray, num_inside: int) -> 
 
 
 def roll_deg(pose7) -> float | None:
-    """Roll of a camera pose about its +x view axis, degrees in (-180, 180]; 0 = its +z points as
-    far up as possible. None when the camera looks (nearly) straight up or down."""
+    """Roll of a camera pose about its +x view axis, degrees in (-180, 180] (the X angle of the
+    intrinsic Z-Y-X decomposition, right-handed about +x); 0 = its +z points as far up as possible.
+    None when the camera looks (nearly) straight up or down."""
     R = quat_to_matrix(np.asarray(pose7, dtype=np.float64)[3:])
     f, left, up = R[:, 0], R[:, 1], R[:, 2]
     if abs(f[2]) > 0.95:
         return None
-    return float(np.degrees(np.arctan2(-left[2], up[2])))
+    return float(np.degrees(np.arctan2(left[2], up[2])))
 
 
 def camera_warnings(region: SearchRegion, camera: FrustumCamera, pose7, what: str = "camera_pose") -> list[str]:

@@ -60,12 +60,10 @@ region (checked at the first UpdateSearchRegion when `center` is null).
 
 
 def _type_name(ann) -> str:
-    if ann is C.Vec3 or ann == tuple[float, float, float]:
-        return "[x, y, z]"
-    if ann is C.Quat or ann == tuple[float, float, float, float]:
-        return "[x, y, z, w]"
     origin = typing.get_origin(ann)
     args = typing.get_args(ann)
+    if origin is tuple and len(args) in (3, 4):  # Vec3 / Quat (numbers, possibly strict)
+        return "[x, y, z]" if len(args) == 3 else "[x, y, z, w]"
     if origin is typing.Annotated:
         return _type_name(args[0])
     if origin in (typing.Union, types.UnionType):

@@ -25,7 +25,7 @@ def test_cube_smaller_than_the_region_names_the_fix():
     load_agent_config(_cfg({"octree_size": 32, "res": 0.125, "region_size": [4.0, 3.0, 2.0]}))
     # at the largest octree no bigger octree_size is offered
     with pytest.raises(InvalidConfigError) as e:
-        load_agent_config(_cfg({"octree_size": 128, "res": 0.01, "region_size": [2.0, 1.0, 1.0]}))
+        load_agent_config(_cfg({"octree_size": 128, "res": 0.01, "region_size": [2.0, 1.0, 1.0], "inflation": 0.0}))
     assert "octree_size to" not in str(e.value) and "raise res to >= 0.01562" in str(e.value)
 
 

@@ -88,9 +88,12 @@ class SearchLoop:
     ``retry_failed_moves``: failed moves tolerated (reported aborted, then replanned)
     before the robot counts as failed. ``listen``: follow the agent's ListenServer stream
     and, when the server asks for it, send ``robot.region_cloud()`` again before the next
-    PlanAction. ``stuck_after``: stop (reason "stuck") once PlanAction returned a warning with
-    the same blocking code (:data:`BLOCKING_WARNINGS`) this many times in a row (0: never).
-    Live attributes while running: ``planning_time_s``, ``update_time_s``, ``steps``.
+    PlanAction; a stream the server refuses (RESOURCE_EXHAUSTED, PERMISSION_DENIED ...) or
+    ends with an error raises that ``GenMOSClientError`` from ``run()`` (after the usual
+    clean-up), at once or before the next PlanAction. ``stuck_after``: stop (reason "stuck")
+    once PlanAction returned a warning with the same blocking code (:data:`BLOCKING_WARNINGS`)
+    this many times in a row (0: never). Live attributes while running:
+    ``planning_time_s``, ``update_time_s``, ``steps``.
     """
 
     def __init__(
@@ -124,6 +127,7 @@ class SearchLoop:
         self.stuck_after = stuck_after
         self._warnings: list[str] = []  # warnings since the last step record
         self.region_requested = threading.Event()
+        self.listen_error: Exception | None = None
         self.region_updates = 0
         self.planning_time_s = 0.0
         self.update_time_s = 0.0
@@ -196,14 +200,16 @@ class SearchLoop:
     # --- server requests (ListenServer) ---------------------------------------------------
     def _start_listening(self):
         stream = self.client.listen_server(self.robot_id)
+        events = iter(stream)
+        next(events)  # the server's first STATUS event, or its refusal (raised here)
 
         def consume():
             try:
-                for ev in stream:
+                for ev in events:
                     if ev.type == "request_update_search_region":
                         self.region_requested.set()
-            except Exception as e:  # noqa: BLE001 - the stream is best effort; the loop goes on
-                log.debug("ListenServer for %s ended: %s", self.robot_id, e)
+            except Exception as e:  # noqa: BLE001 - handed to the loop, which raises it
+                self.listen_error = e
 
         thread = threading.Thread(target=consume, name=f"listen-{self.robot_id}", daemon=True)
         thread.start()
@@ -247,6 +253,8 @@ class SearchLoop:
                 if self.time_budget_s is not None and clock() >= self.time_budget_s:
                     reason = "time_budget"
                     break
+                if self.listen_error is not None:
+                    raise self.listen_error
                 if self.region_requested.is_set():
                     self.region_requested.clear()
                     self._send_region()

@@ -64,6 +64,8 @@ class ServerSettings:
     insecure: bool = False  # allow a non-loopback bind without TLS and tokens
     reflection: bool = False  # serve reflection off loopback too (always on loopback)
     limits: ServerLimits = field(default_factory=ServerLimits)
+    record_dir: str | None = None  # write one Rerun recording per agent here (genmos.record)
+    view_url: str | None = None  # stream the recordings to the Rerun viewer at this gRPC URL
 
     def check(self) -> ServerLimits:
         """Raise ServerConfigError for an unusable or unsafe setting; return the resolved limits."""
@@ -95,6 +97,7 @@ class GenMOSServer:
         self.health = health_servicer
         self.settings = settings
         self.stopping = stopping
+        self.recorder = servicer.recorder  # genmos.record: NULL_RECORDER when recording is off
 
     def set_serving(self, serving: bool = True) -> None:
         status = health_pb2.HealthCheckResponse.SERVING if serving else health_pb2.HealthCheckResponse.NOT_SERVING
@@ -103,12 +106,14 @@ class GenMOSServer:
 
     def stop(self, grace: float | None = None) -> None:
         """Health NOT_SERVING; new calls, running PlanActions and open streams end UNAVAILABLE; calls
-        already in the core get ``grace`` s to finish; then every agent is dropped."""
+        already in the core get ``grace`` s to finish; then every agent is dropped and the
+        recordings are closed."""
         self.health.enter_graceful_shutdown()
         self.stopping.set()
         self.registry.wake_streams()
         self.grpc_server.stop(self.settings.grace_s if grace is None else grace).wait()
         self.registry.reset()
+        self.recorder.close()
 
     def wait_for_termination(self, timeout: float | None = None) -> bool:
         return self.grpc_server.wait_for_termination(timeout)
@@ -186,7 +191,14 @@ def create_server(settings: ServerSettings | None = None, ready: bool = True) ->
             ("grpc.so_reuseport", 0),
         ],
     )
-    servicer = GenMOSServicer(registry, listen_poll_s=settings.listen_poll_s, stopping=stopping)
+    recorder = None
+    if settings.record_dir is not None or settings.view_url is not None:
+        from genmos.record.recorder import Recorder
+
+        recorder = Recorder(settings.record_dir, settings.view_url)
+        log.info("recording every agent%s%s", f" into {settings.record_dir}" if settings.record_dir else "",
+                 f", streaming to {settings.view_url}" if settings.view_url else "")
+    servicer = GenMOSServicer(registry, listen_poll_s=settings.listen_poll_s, stopping=stopping, recorder=recorder)
     genmos_service_pb2_grpc.add_GenMOSServicer_to_server(servicer, server)
     health_servicer = health.HealthServicer(
         experimental_non_blocking=True,

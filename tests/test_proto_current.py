@@ -1,7 +1,6 @@
 """The committed generated code in genmos/proto is exactly what scripts/gen_proto.py makes now."""
 
 import importlib.util
-import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,4 +49,3 @@ def test_every_proto_has_the_service_alone_and_enums_unspecified():
             prefix = "".join("_" + c if c.isupper() else c for c in enum.name).lstrip("_").upper()
             assert enum.values_by_number[0].name == f"{prefix}_UNSPECIFIED"
             assert all(v.name.startswith(prefix + "_") for v in enum.values)
-    assert "genmos.proto" in sys.modules

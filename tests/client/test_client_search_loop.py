@@ -59,14 +59,14 @@ def test_time_budget_with_a_custom_clock(address):
     robot = BoxWorldRobot({"cup": (5.0, 5.0, 5.0)})
     loop = None
 
-    def clock():  # 10 simulated seconds of motion per step, plus the real RPC time
-        return 10.0 * loop.steps + loop.planning_time_s + loop.update_time_s
+    def clock():  # 10 simulated seconds per step; no wall-clock time in it
+        return 10.0 * loop.steps
 
     with GenMOSClient(address) as client:
         loop = SearchLoop(client, robot, "loop3", ONE_CUP_YAML, max_steps=50, time_budget_s=25.0, clock=clock)
         result = loop.run()
     assert result.reason == "time_budget" and result.steps == 3
-    assert result.elapsed_s == pytest.approx(30.0 + result.planning_time_s + result.update_time_s)
+    assert result.elapsed_s == 30.0
     _check_accounting(result, robot)
 
 

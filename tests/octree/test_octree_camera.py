@@ -115,10 +115,16 @@ def test_frustum_keys_equal_brute_force_over_all_cells(seed):
     )
 
 
-def test_frustum_voxel_count_is_the_design_figure():
+@pytest.mark.parametrize("aspect", [1.0, 1.33])
+def test_frustum_voxel_count_matches_the_pyramid_volume(aspect):
+    # Independent of the implementation: the frustum's volume 4 tan(h) tan(v) (far^3 - near^3) / 3
+    # divided by the voxel volume (docs: about 3,500 voxels for 60 deg, 0.2-2.0 m at 0.1 m).
+    cam = FrustumCamera(fov_deg=60.0, aspect=aspect, near=0.2, far=2.0)
     reg = SearchRegion((0.0, 0.0, 1.2), (3.2, 3.2, 2.4), 32, 0.1)
-    keys = CAM.frustum_keys(reg, pose((-0.5, 0.0, 1.2)))
-    assert keys.shape[0] == 3560  # docs: about 3,500 voxels for a 60 deg 0.2-2.0 m frustum at 0.1 m
+    keys = cam.frustum_keys(reg, pose((-0.5, 0.0, 1.2)))
+    tan_h = np.tan(np.radians(30.0))
+    volume = 4 * tan_h * (tan_h / aspect) * (2.0**3 - 0.2**3) / 3
+    assert keys.shape[0] == pytest.approx(volume / 0.1**3, rel=0.02)
 
 
 def test_frustum_outside_region_is_empty():

@@ -124,11 +124,13 @@ def test_apply_observation_alpha_beta(region, wall):
     assert b.prob(np.array([[20, 15, 15]]))[0] == pytest.approx(1e5 / b.normalizer)
 
 
-def test_unknown_label_raises_before_anything_changes(region, wall):
-    b = uniform_prior(region)
-    with pytest.raises(UnknownObjectError):
+def test_unknown_label_is_named_and_the_occupancy_is_untouched(region, wall):
+    # build_observations only reads; the belief update (apply_observation) is separate, and
+    # the agent-level "rejected without change" test is in tests/planner/test_planner_agent.py.
+    occupied, version = wall.occupied.copy(), wall.version
+    with pytest.raises(UnknownObjectError, match="ghost"):
         build_observations(region, wall, {"cup": CAM}, POSE, [Detection("cup"), Detection("ghost")])
-    assert b.normalizer == region.region_mask().sum()
+    assert np.array_equal(wall.occupied, occupied) and wall.version == version
 
 
 @pytest.mark.parametrize(

@@ -6,7 +6,7 @@ import threading
 
 import numpy as np
 import pytest
-from server_scene import SMALL_YAML, START, assert_same, scene_cloud, snapshot
+from server_scene import SMALL_YAML, START, scene_cloud, snapshot
 
 from genmos.client.errors import FailedPreconditionError, InvalidArgumentError, NotFoundError
 from genmos.client.types import Box3D, Detection, Find, MoveViewpoint, Pose
@@ -46,7 +46,7 @@ def test_lifecycle_states_and_rounds(client):
         res = client.process_observation("r1", pose, action_id=action.action_id)
         assert res.found == () and not res.done
         assert client.get_robot_belief("r1").state == "planner_set"
-    assert kinds <= {MoveViewpoint, Find}
+    assert MoveViewpoint in kinds  # nothing detected yet: the agent moves to look
     # the robot pose follows the observations
     assert client.get_robot_belief("r1").camera_pose == pose
     client.delete_agent("r1")
@@ -140,7 +140,9 @@ def test_two_robots_concurrently_independent(client):
     poses_b = [Pose((0.0, -1.2, 1.0), (0, 0, 0.7071068, 0.7071068)), Pose((1.2, -1.2, 1.0), (0, 0, 1, 0))]
     det_a = [Detection("cup", 0.9, Box3D(Pose((0.0, 0.0, 0.7)), (0.4, 0.4, 0.4)))]
     ref, errors = {}, []
-    _drive(client, "b", poses_b, [], ref, errors)  # b alone
+    _drive(client, "a", poses_a, det_a, ref, errors)  # each alone first
+    _drive(client, "b", poses_b, [], ref, errors)
+    client.delete_agent("a")
     client.delete_agent("b")
     out = {}
     threads = [
@@ -153,11 +155,11 @@ def test_two_robots_concurrently_independent(client):
         t.join(60)
     assert not errors, errors
     assert set(out) == {"a", "b"}
-    for oid in ("cup", "book"):  # b's beliefs are the same as when it ran alone
-        assert np.array_equal(out["b"][oid][0], ref["b"][oid][0])
-        assert np.array_equal(out["b"][oid][1], ref["b"][oid][1])
+    for rid in ("a", "b"):  # each robot's beliefs are bitwise those it had alone
+        for oid in ("cup", "book"):
+            assert np.array_equal(out[rid][oid][0], ref[rid][oid][0])
+            assert np.array_equal(out[rid][oid][1], ref[rid][oid][1])
     assert not np.array_equal(out["a"]["cup"][1][:50], out["b"]["cup"][1][:50])
-    assert_same(snapshot(client, "a"), snapshot(client, "a"))
 
 
 def test_plan_abandoned_by_its_client_is_not_left_in_flight(client, ready_agent):
@@ -213,3 +215,16 @@ def test_concurrent_writers_and_readers_on_one_agent(client, ready_agent):
     for t in threads:
         t.join(60)
     assert not errors, errors
+    # Belief updates commute: the result equals the same ten observations applied in turn.
+    client.create_agent("seq", SMALL_YAML)
+    client.update_search_region("seq", scene_cloud(), START)
+    client.create_planner("seq")
+    client.process_observation("seq", START)
+    for p in poses + poses:
+        client.process_observation("seq", p)
+    concurrent, sequential = client.get_object_beliefs(ready_agent), client.get_object_beliefs("seq")
+    for oid, b in sequential.items():
+        got = _by_center(concurrent[oid])
+        want = _by_center(b)
+        assert got.keys() == want.keys()
+        assert np.allclose([got[k] for k in want], list(want.values()), rtol=1e-9, atol=1e-15)

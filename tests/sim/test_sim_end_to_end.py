@@ -1,5 +1,6 @@
 """A short simulated search over real loopback gRPC (in-process server) on the small scene."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -18,7 +19,9 @@ def client(sim_server):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_small_room_targets_found(client, seed):
-    scene = load_scene(REPO / "scenes" / "small-room.yaml")
+    # The time budget counts real planning time: make it far beyond any machine's speed, so
+    # the outcome depends only on the fixed simulation count and the step budget.
+    scene = dataclasses.replace(load_scene(REPO / "scenes" / "small-room.yaml"), budget_s=1e6)
     spec = TrialSpec(planner="pouct", prior="occupancy", planner_params={"num_sims": 300}, max_steps=80)
     out = run_trial(client, scene, spec, seed=seed, trial=seed)
     rec = out.record

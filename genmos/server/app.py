@@ -64,6 +64,7 @@ class ServerSettings:
     insecure: bool = False  # allow a non-loopback bind without TLS and tokens
     reflection: bool = False  # serve reflection off loopback too (always on loopback)
     limits: ServerLimits = field(default_factory=ServerLimits)
+    state_dir: str | None = None  # agent checkpoints (genmos.server.checkpoint); None = in memory only
 
     def check(self) -> ServerLimits:
         """Raise ServerConfigError for an unusable or unsafe setting; return the resolved limits."""
@@ -155,6 +156,18 @@ def warm_up() -> bool:
     return True
 
 
+def _make_servicer(settings: ServerSettings, registry: AgentRegistry, stopping) -> GenMOSServicer:
+    """The plain servicer, or with ``state_dir`` the checkpointing one after restoring the agents there."""
+    if settings.state_dir is None:
+        return GenMOSServicer(registry, listen_poll_s=settings.listen_poll_s, stopping=stopping)
+    from genmos.server.checkpoint import CheckpointingServicer, CheckpointStore
+
+    store = CheckpointStore(settings.state_dir)
+    n = store.restore_into(registry)
+    log.info("state dir %s: %d agent(s) restored", settings.state_dir, n)
+    return CheckpointingServicer(store, registry, listen_poll_s=settings.listen_poll_s, stopping=stopping)
+
+
 def create_server(settings: ServerSettings | None = None, ready: bool = True) -> tuple[GenMOSServer, int]:
     """Build, bind and start the server; return it and the bound port.
 
@@ -186,7 +199,7 @@ def create_server(settings: ServerSettings | None = None, ready: bool = True) ->
             ("grpc.so_reuseport", 0),
         ],
     )
-    servicer = GenMOSServicer(registry, listen_poll_s=settings.listen_poll_s, stopping=stopping)
+    servicer = _make_servicer(settings, registry, stopping)
     genmos_service_pb2_grpc.add_GenMOSServicer_to_server(servicer, server)
     health_servicer = health.HealthServicer(
         experimental_non_blocking=True,

@@ -55,6 +55,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--auth-tokens", metavar="FILE", help="token file: who may act for which robot ids")
     parser.add_argument("--insecure", action="store_true",
                         help="allow a non-loopback bind without TLS and tokens (trusted networks only)")
+    parser.add_argument("--state-dir", metavar="DIR",
+                        help="checkpoint every agent to DIR after each change and restore them at start")
     parser.add_argument("--reflection", action="store_true", help="serve gRPC reflection off loopback too")
     defaults = ServerLimits()
     for f in fields(ServerLimits):
@@ -75,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
         max_message_bytes=int(args.max_message_mb * 2**20), grace_s=args.grace,
         tls_cert=args.tls_cert, tls_key=args.tls_key, tls_client_ca=args.tls_client_ca,
         auth_tokens=args.auth_tokens, insecure=args.insecure, reflection=args.reflection, limits=limits,
+        state_dir=args.state_dir,
     )
     try:
         return serve(settings)

@@ -272,6 +272,14 @@ class AgentRegistry:
             self._agents[robot_id] = entry
             return entry
 
+    def adopt(self, entry: AgentEntry) -> None:
+        """Add an already built entry (a restored checkpoint) under the server limits."""
+        with self._lock:
+            if entry.robot_id in self._agents:
+                raise AgentExistsError(f"an agent for robot_id {entry.robot_id} already exists")
+            self.limits.check_server(len(self._agents), self._total_bytes(), entry.est_bytes)
+            self._agents[entry.robot_id] = entry
+
     def _total_bytes(self) -> int:
         return sum(e.est_bytes for e in self._agents.values())
 

@@ -226,6 +226,9 @@ class GenMOSClient:
         options = [
             ("grpc.max_receive_message_length", int(max_message_bytes)),
             ("grpc.max_send_message_length", int(send)),
+            # a restarted server is found again within ~2 s (gRPC's default backoff grows to 120 s)
+            ("grpc.initial_reconnect_backoff_ms", 200),
+            ("grpc.max_reconnect_backoff_ms", 2000),
         ]
         tls_ca = tls_ca or os.environ.get("GENMOS_TLS_CA")
         tls_cert = tls_cert or os.environ.get("GENMOS_TLS_CERT")

@@ -10,6 +10,15 @@ the loop ends cleanly). A move the robot declines (``move_to`` returns False)
 is reported aborted with what the robot observes where it stopped. ``robot.stop()`` is called whenever the loop ends;
 the agent is deleted unless ``keep_agent``. Server errors propagate as
 :mod:`genmos.client.errors` exceptions after the same clean-up.
+
+Resuming: when a call fails UNAVAILABLE (the server restarted, e.g. after a crash,
+with ``--state-dir``), the loop polls GetRobotBelief with doubling waits (0.1 s up
+to 2 s) for at most ``reconnect_timeout_s`` and continues from the state the
+server reports: a lost UpdateSearchRegion / ProcessObservation is sent again with
+its original ``request_id`` (the server applies it once, or answers the stored
+reply); a PlanAction whose reply was lost while the server kept its action in
+flight has that action reported aborted (the robot looks again) and is planned
+again. A server that comes back without the agent ends the loop NOT_FOUND.
 """
 
 from __future__ import annotations
@@ -17,10 +26,18 @@ from __future__ import annotations
 import logging
 import threading
 import time
+import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from genmos.client.client import GenMOSClient
+from genmos.client.errors import (
+    AlreadyExistsError,
+    DeadlineExceededError,
+    FailedPreconditionError,
+    NotFoundError,
+    UnavailableError,
+)
 from genmos.client.robot import Robot
 from genmos.client.types import Action, Find, MoveViewpoint, Observation
 
@@ -78,7 +95,9 @@ class SearchLoop:
     PlanAction; a stream the server refuses (RESOURCE_EXHAUSTED, PERMISSION_DENIED ...) or
     ends with an error raises that ``GenMOSClientError`` from ``run()`` (after the usual
     clean-up), at once or before the next PlanAction. Live attributes while running:
-    ``planning_time_s``, ``update_time_s``, ``steps``.
+    ``planning_time_s``, ``update_time_s``, ``steps``. ``reconnect_timeout_s``: how long
+    the loop waits for an UNAVAILABLE server to come back before raising (0 = at once; see
+    the module doc); ``reconnects`` counts the resumes.
     """
 
     def __init__(
@@ -95,6 +114,7 @@ class SearchLoop:
         keep_agent: bool = False,
         retry_failed_moves: int = 0,
         listen: bool = False,
+        reconnect_timeout_s: float = 30.0,
     ):
         self.client = client
         self.robot = robot
@@ -108,6 +128,9 @@ class SearchLoop:
         self.keep_agent = keep_agent
         self.retry_failed_moves = retry_failed_moves
         self.listen = listen
+        self.reconnect_timeout_s = float(reconnect_timeout_s)
+        self.reconnects = 0
+        self._listening = None
         self.region_requested = threading.Event()
         self.listen_error: Exception | None = None
         self.region_updates = 0
@@ -137,10 +160,11 @@ class SearchLoop:
         pose = self._robot_call(self.robot.camera_pose)
         self._last_pose = pose
         if obs.cloud is not None and len(obs.cloud):
-            self._timed_update(self.client.update_search_region, self.robot_id, obs.cloud, pose)
+            self._timed_update(self._resumable, self.client.update_search_region, self.robot_id, obs.cloud, pose,
+                               request_id=uuid.uuid4().hex)
         return self._timed_update(
-            self.client.process_observation, self.robot_id, pose, obs.detections,
-            objects_found=objects_found, action_id=action_id, status=status,
+            self._resumable, self.client.process_observation, self.robot_id, pose, obs.detections,
+            objects_found=objects_found, action_id=action_id, status=status, request_id=uuid.uuid4().hex,
         )
 
     def _report_aborted(self, action_id: str, observe: bool = False) -> bool:
@@ -170,8 +194,8 @@ class SearchLoop:
             return False
         try:
             self._timed_update(
-                self.client.process_observation, self.robot_id, pose, detections,
-                action_id=action_id, status="aborted",
+                self._resumable, self.client.process_observation, self.robot_id, pose, detections,
+                action_id=action_id, status="aborted", request_id=uuid.uuid4().hex,
             )
         except Exception as e:  # noqa: BLE001 - the robot already failed; the loop ends anyway
             log.warning("could not report action %s aborted: %s", action_id, e)
@@ -199,25 +223,92 @@ class SearchLoop:
         cloud = self._robot_call(self.robot.region_cloud)
         pose = self._robot_call(self.robot.camera_pose)
         self._last_pose = pose
-        self._timed_update(self.client.update_search_region, self.robot_id, cloud, pose)
+        self._timed_update(self._resumable, self.client.update_search_region, self.robot_id, cloud, pose,
+                           request_id=uuid.uuid4().hex)
         self.region_updates += 1
+
+    # --- resuming after UNAVAILABLE --------------------------------------------------------
+    def _resumable(self, fn, *args, **kwargs):
+        """``fn(*args, **kwargs)``; on UNAVAILABLE wait for the server and call it again (same request id)."""
+        while True:
+            try:
+                return fn(*args, **kwargs)
+            except UnavailableError as e:
+                self._await_server(e)
+
+    def _await_server(self, error: UnavailableError, missing_ok: bool = False):
+        """Poll GetRobotBelief until the server answers (bounded, doubling waits); then follow its
+        stream again. Returns the RobotBelief (None: the agent has no region yet); raises ``error``
+        when the server stays away, NotFoundError when it came back without the agent."""
+        if self.reconnect_timeout_s <= 0:
+            raise error
+        deadline = time.monotonic() + self.reconnect_timeout_s
+        delay = 0.1
+        log.warning("server unavailable (%s); waiting up to %.0f s to resume %s", error, self.reconnect_timeout_s,
+                    self.robot_id)
+        while True:
+            try:
+                rb = self.client.get_robot_belief(self.robot_id)
+                break
+            except FailedPreconditionError:
+                rb = None
+                break
+            except NotFoundError:
+                if not missing_ok:
+                    raise
+                rb = None
+                break
+            except (UnavailableError, DeadlineExceededError):
+                if time.monotonic() + delay > deadline:
+                    raise error from None
+                time.sleep(delay)
+                delay = min(2.0 * delay, 2.0)
+        self.reconnects += 1
+        log.info("resuming %s: server state %s", self.robot_id, "created" if rb is None else rb.state)
+        if self._listening is not None:
+            self._listening[0].cancel()
+            self._listening[1].join(5.0)
+            self.listen_error = None
+            self._listening = self._start_listening()
+        return rb
+
+    def _create_agent(self) -> set[str]:
+        while True:
+            try:
+                return set(self.client.create_agent(self.robot_id, self.config_yaml))
+            except UnavailableError as e:
+                self._await_server(e, missing_ok=True)
+            except AlreadyExistsError:
+                if not self.reconnects:
+                    raise
+                # created by the call whose reply was lost: nothing happened to it yet, so start it afresh
+                self.client.delete_agent(self.robot_id)
+
+    def _plan(self) -> Action:
+        """PlanAction; after a resume, an action the server planned but never delivered is closed first."""
+        while True:
+            try:
+                return self.client.plan_action(self.robot_id)
+            except UnavailableError as e:
+                rb = self._await_server(e)
+                if rb is not None and rb.action_in_flight:
+                    self._report_aborted(rb.action_in_flight, observe=True)
 
     # --- the loop ------------------------------------------------------------------------
     def run(self) -> SearchResult:
         t_start = time.perf_counter()
         clock = self.clock or (lambda: time.perf_counter() - t_start)
-        targets = set(self.client.create_agent(self.robot_id, self.config_yaml))
+        targets = self._create_agent()
         found: set[str] = set()
         false_finds = 0
         reason = "max_steps"
         failed_moves = 0
-        listening = None
         in_flight = None
         try:
             self._send_region()
             if self.listen:
-                listening = self._start_listening()
-            self.client.create_planner(self.robot_id, **self.planner)
+                self._listening = self._start_listening()
+            self._resumable(self.client.create_planner, self.robot_id, **self.planner)
             found |= set(self._send_observation(self._robot_call(self.robot.observe)).found)
             while True:
                 if targets <= found:
@@ -230,12 +321,14 @@ class SearchLoop:
                     reason = "time_budget"
                     break
                 if self.listen_error is not None:
-                    raise self.listen_error
+                    if not isinstance(self.listen_error, UnavailableError):
+                        raise self.listen_error
+                    self._await_server(self.listen_error)
                 if self.region_requested.is_set():
                     self.region_requested.clear()
                     self._send_region()
                 t0 = time.perf_counter()
-                action = self.client.plan_action(self.robot_id)
+                action = self._plan()
                 plan_s = time.perf_counter() - t0
                 self.planning_time_s += plan_s
                 self.steps += 1
@@ -269,9 +362,10 @@ class SearchLoop:
             if in_flight is not None:
                 self._report_aborted(in_flight)
         finally:
-            if listening is not None:
-                listening[0].cancel()
-                listening[1].join(5.0)
+            if self._listening is not None:
+                self._listening[0].cancel()
+                self._listening[1].join(5.0)
+                self._listening = None
             self._stop_robot()
             if not self.keep_agent:
                 try:

@@ -35,6 +35,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import ClassVar
 
 from genmos.config import AgentConfig, PlannerConfig
 from genmos.errors import UnknownAgentError
@@ -67,7 +68,7 @@ class CheckpointError(ValueError):
 class _AgentUnpickler(pickle.Unpickler):
     """Loads only the classes a search agent's state is made of (no arbitrary callables)."""
 
-    _ALLOWED = {
+    _ALLOWED: ClassVar[frozenset] = frozenset({
         ("builtins", "set"), ("builtins", "frozenset"), ("builtins", "bytearray"), ("builtins", "complex"),
         ("numpy", "dtype"), ("numpy", "ndarray"), ("numpy._core.numeric", "_frombuffer"),
         ("numpy.core.numeric", "_frombuffer"), ("numpy._core.multiarray", "_reconstruct"),
@@ -76,7 +77,7 @@ class _AgentUnpickler(pickle.Unpickler):
         ("numpy.random._pickle", "__bit_generator_ctor"), ("numpy.random._pickle", "__generator_ctor"),
         ("numpy.random._pcg64", "PCG64"), ("numpy.random.bit_generator", "SeedSequence"),
         ("numpy.random.bit_generator", "__pyx_unpickle_SeedSequence"),
-    }
+    })
     _PACKAGES = ("genmos.octree.", "genmos.planner.")
 
     def find_class(self, module, name):
@@ -171,11 +172,11 @@ def decode(data: bytes) -> AgentEntry:
 
 
 def _entry_from(header: dict, body: bytes) -> AgentEntry:
+    import itertools
+
     def section(name: str) -> bytes:
         off, length = header["sections"][name]
         return body[off:off + length]
-
-    import itertools
 
     entry = AgentEntry(header["robot_id"], AgentConfig.model_validate(header["config"]), int(header["est_bytes"]))
     entry._counter = itertools.count(int(header["action_counter"]) + 1)

@@ -24,6 +24,7 @@ _BENCHES = {
     "server": ("genmos.bench.server", "RPC latencies over loopback"),
     "fairness": ("genmos.bench.fairness", "one robot's latency while other robots load the server"),
     "thesis": ("genmos.bench.thesis", "the thesis simulation table"),
+    "load": ("genmos.bench.load", "PlanAction throughput and latency with 1..N robot processes"),
 }
 
 

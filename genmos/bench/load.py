@@ -1,0 +1,175 @@
+"""``genmos bench load --robots 1,2,5,10``: total PlanAction throughput as robots are added.
+
+For each robot count N a fresh ``genmos serve`` subprocess (loopback, a free port,
+``--max-plans N --max-plan-queue N`` so no plan waits for a slot or is refused)
+serves N robot processes. Each robot creates
+its agent (a 16^3 region, two objects), sends a cloud, creates a POUCT planner with
+``--num-sims`` simulations, then ``--plans`` times: PlanAction, then a ProcessObservation
+reporting the action finished at its goal (nothing detected, nothing confirmed). A
+prober process repeats GetRobotBelief on robot 0's agent while the robots plan.
+
+One JSON object per robot count is printed (one per line), with ``robots``,
+``plans_per_s`` (all plans / the wall time from the first robot's first plan to the
+last robot's last reply), ``plan_p50_ms``, ``plan_p95_ms``, ``plan_max_ms`` (PlanAction
+latency over every plan), ``belief_p99_ms`` (GetRobotBelief latency during the
+planning window), ``cores_used`` (server CPU seconds / wall seconds over the run) and
+``plans_per_s_per_core``. The server plans every agent in its own process under one
+GIL, so the figures show where a single-process server saturates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+YAML = """
+search_region: {octree_size: 16, res: 0.2, region_size: [3.2, 3.2, 1.6], center: [0.0, 0.0, 0.8]}
+objects: [{id: cup}, {id: book}]
+view_graph: {num_nodes: 8, sep: 0.4, num_candidates: 100}
+planner: {type: pouct, num_sims: NUM_SIMS, max_depth: 6}
+seed: SEED
+"""
+START = (-1.2, -1.2, 1.0, 0.0, 0.0, 0.0, 1.0)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print JSON lines (the default output)")
+    parser.add_argument("--robots", default="1,2,5,10", help="comma-separated robot counts")
+    parser.add_argument("--plans", type=int, default=8, help="PlanActions per robot")
+    parser.add_argument("--num-sims", type=int, default=2000, help="POUCT simulations per PlanAction")
+
+
+def _cloud(seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.concatenate([
+        rng.uniform([-1.6, -1.6, 0.0], [1.6, 1.6, 0.02], size=(3000, 3)),
+        rng.uniform([0.4, -0.6, 0.0], [1.0, 0.2, 0.7], size=(1500, 3)),
+    ]).astype(np.float32)
+
+
+def _robot(address: str, rid: str, seed: int, num_sims: int, plans: int, ready, go, out) -> None:
+    from genmos.client.client import GenMOSClient
+    from genmos.client.types import MoveViewpoint
+
+    with GenMOSClient(address, timeout=120.0, plan_timeout=600.0) as c:
+        c.create_agent(rid, YAML.replace("NUM_SIMS", str(num_sims)).replace("SEED", str(seed)))
+        c.update_search_region(rid, _cloud(seed), START)
+        c.create_planner(rid)
+        pose = START
+        c.process_observation(rid, pose)
+        ready.put(rid)
+        go.wait()
+        lat, t_first, t_last = [], None, None
+        for _ in range(plans):
+            t0 = time.perf_counter()
+            a = c.plan_action(rid)
+            t1 = time.perf_counter()
+            lat.append((t1 - t0) * 1e3)
+            t_first = t0 if t_first is None else t_first
+            if isinstance(a, MoveViewpoint):
+                pose = a.goal
+            c.process_observation(rid, pose, action_id=a.action_id)
+            t_last = time.perf_counter()
+        out.put((rid, lat, t_first, t_last))
+
+
+def _prober(address: str, rid: str, ready, go, stop, out) -> None:
+    from genmos.client.client import GenMOSClient
+
+    lat = []
+    with GenMOSClient(address, timeout=60.0) as c:
+        c.get_robot_belief(rid)
+        ready.put("probe")
+        go.wait()
+        while not stop.is_set():
+            t0 = time.perf_counter()
+            c.get_robot_belief(rid)
+            lat.append((time.perf_counter() - t0) * 1e3)
+            time.sleep(0.02)
+    out.put(("probe", lat, None, None))
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process (Linux /proc)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def run_count(n: int, plans: int, num_sims: int) -> dict:
+    from genmos.client.client import GenMOSClient
+
+    port = _free_port()
+    address = f"127.0.0.1:{port}"
+    workers = max(8, 2 * n + 4)
+    server = subprocess.Popen(
+        [sys.executable, "-m", "genmos.cli", "serve", "--port", str(port), "--max-workers", str(workers),
+         "--max-plans", str(n), "--max-plan-queue", str(n), "--log-level", "WARNING"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    ctx = mp.get_context("spawn")
+    ready, out, go, stop = ctx.Queue(), ctx.Queue(), ctx.Event(), ctx.Event()
+    try:
+        with GenMOSClient(address) as c:
+            c.wait_ready(120.0)
+        robots = [ctx.Process(target=_robot, args=(address, f"load{i}", i, num_sims, plans, ready, go, out))
+                  for i in range(n)]
+        for p in robots:
+            p.start()
+        for _ in range(n):
+            ready.get(timeout=300)
+        probe = ctx.Process(target=_prober, args=(address, "load0", ready, go, stop, out))
+        probe.start()
+        ready.get(timeout=300)
+        cpu0, wall0 = _cpu_s(server.pid), time.perf_counter()
+        go.set()
+        results = [out.get(timeout=3600) for _ in range(n)]
+        cpu1, wall1 = _cpu_s(server.pid), time.perf_counter()
+        stop.set()
+        probe_lat = out.get(timeout=60)[1]
+        for p in [*robots, probe]:
+            p.join(30)
+    finally:
+        server.terminate()
+        server.wait(30)
+    lat = np.concatenate([np.asarray(r[1]) for r in results])
+    t_first = min(r[2] for r in results)
+    t_last = max(r[3] for r in results)
+    rate = len(lat) / (t_last - t_first)
+    cores = (cpu1 - cpu0) / (wall1 - wall0)
+    return {
+        "robots": n,
+        "plans_per_s": round(rate, 3),
+        "plan_p50_ms": round(float(np.percentile(lat, 50)), 1),
+        "plan_p95_ms": round(float(np.percentile(lat, 95)), 1),
+        "plan_max_ms": round(float(lat.max()), 1),
+        "belief_p99_ms": round(float(np.percentile(probe_lat, 99)), 1) if probe_lat else None,
+        "cores_used": round(cores, 2),
+        "plans_per_s_per_core": round(rate / cores, 3) if cores > 0 else None,
+        "num_sims": num_sims,
+        "plans": len(lat),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    counts = [int(x) for x in str(args.robots).split(",") if x.strip()]
+    if not counts or min(counts) < 1 or args.plans < 1 or args.num_sims < 1:
+        print("genmos bench load: --robots needs counts >= 1; --plans and --num-sims >= 1", file=sys.stderr)
+        return 2
+    for n in counts:
+        print(json.dumps(run_count(n, args.plans, args.num_sims)), flush=True)
+    return 0

@@ -6,13 +6,14 @@ serves N robot processes. Each robot creates
 its agent (a 16^3 region, two objects), sends a cloud, creates a POUCT planner with
 ``--num-sims`` simulations, then ``--plans`` times: PlanAction, then a ProcessObservation
 reporting the action finished at its goal (nothing detected, nothing confirmed). A
-prober process repeats GetRobotBelief on robot 0's agent while the robots plan.
+prober process with an agent of its own (built, idle) repeats GetRobotBelief on it
+while the robots plan.
 
 One JSON object per robot count is printed (one per line), with ``robots``,
 ``plans_per_s`` (all plans / the wall time from the first robot's first plan to the
 last robot's last reply), ``plan_p50_ms``, ``plan_p95_ms``, ``plan_max_ms`` (PlanAction
-latency over every plan), ``belief_p99_ms`` (GetRobotBelief latency during the
-planning window), ``cores_used`` (server CPU seconds / wall seconds over the run) and
+latency over every plan), ``belief_p99_ms`` (GetRobotBelief latency of the idle agent
+during the planning window), ``cores_used`` (server CPU seconds / wall seconds over the run) and
 ``plans_per_s_per_core``. The server plans every agent in its own process under one
 GIL, so the figures show where a single-process server saturates.
 """
@@ -86,7 +87,8 @@ def _prober(address: str, rid: str, ready, go, stop, out) -> None:
 
     lat = []
     with GenMOSClient(address, timeout=60.0) as c:
-        c.get_robot_belief(rid)
+        c.create_agent(rid, YAML.replace("NUM_SIMS", "10").replace("SEED", "0"))
+        c.update_search_region(rid, _cloud(0), START)
         ready.put("probe")
         go.wait()
         while not stop.is_set():
@@ -129,10 +131,12 @@ def run_count(n: int, plans: int, num_sims: int) -> dict:
         robots = [ctx.Process(target=_robot, args=(address, f"load{i}", i, num_sims, plans, ready, go, out))
                   for i in range(n)]
         for p in robots:
+            p.daemon = True
+        for p in robots:
             p.start()
         for _ in range(n):
             ready.get(timeout=300)
-        probe = ctx.Process(target=_prober, args=(address, "load0", ready, go, stop, out))
+        probe = ctx.Process(target=_prober, args=(address, "probe", ready, go, stop, out))
         probe.start()
         ready.get(timeout=300)
         cpu0, wall0 = _cpu_s(server.pid), time.perf_counter()

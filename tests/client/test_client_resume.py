@@ -127,7 +127,7 @@ def test_kill9_mid_search_then_restart_completes_the_search(tmp_path):
     server.start()
     try:
         with GenMOSClient(address, timeout=20.0) as client:
-            loop = SearchLoop(client, robot, "crash", config, max_steps=40, on_step=on_step)
+            loop = SearchLoop(client, robot, "crash", config, max_steps=40, on_step=on_step, listen=True)
             result = loop.run()
         checked["thread"].join(60.0)
     finally:

@@ -14,7 +14,8 @@ One JSON object per robot count is printed (one per line), with ``robots``,
 last robot's last reply), ``plan_p50_ms``, ``plan_p95_ms``, ``plan_max_ms`` (PlanAction
 latency over every plan), ``belief_p99_ms`` (GetRobotBelief latency of the idle agent
 during the planning window), ``cores_used`` (server CPU seconds / wall seconds over the run) and
-``plans_per_s_per_core``. The server plans every agent in its own process under one
+``plans_per_s_per_core``. ``--checkpoints`` serves with ``--state-dir`` (a temporary
+directory), so every reply waits for its agent's checkpoint. The server plans every agent in its own process under one
 GIL, so the figures show where a single-process server saturates.
 """
 
@@ -46,6 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robots", default="1,2,5,10", help="comma-separated robot counts")
     parser.add_argument("--plans", type=int, default=8, help="PlanActions per robot")
     parser.add_argument("--num-sims", type=int, default=2000, help="POUCT simulations per PlanAction")
+    parser.add_argument("--checkpoints", action="store_true",
+                        help="serve with --state-dir (a temporary directory): every change is written to disk")
 
 
 def _cloud(seed: int) -> np.ndarray:
@@ -112,7 +115,14 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def run_count(n: int, plans: int, num_sims: int) -> dict:
+def run_count(n: int, plans: int, num_sims: int, checkpoints: bool = False) -> dict:
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="genmos-load-") as state_dir:
+        return _run_count(n, plans, num_sims, state_dir if checkpoints else None)
+
+
+def _run_count(n: int, plans: int, num_sims: int, state_dir: str | None) -> dict:
     from genmos.client.client import GenMOSClient
 
     port = _free_port()
@@ -120,7 +130,8 @@ def run_count(n: int, plans: int, num_sims: int) -> dict:
     workers = max(8, 2 * n + 4)
     server = subprocess.Popen(
         [sys.executable, "-m", "genmos.cli", "serve", "--port", str(port), "--max-workers", str(workers),
-         "--max-plans", str(n), "--max-plan-queue", str(n), "--log-level", "WARNING"],
+         "--max-plans", str(n), "--max-plan-queue", str(n), "--log-level", "WARNING",
+         *(["--state-dir", state_dir] if state_dir else [])],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
     ctx = mp.get_context("spawn")
@@ -166,6 +177,7 @@ def run_count(n: int, plans: int, num_sims: int) -> dict:
         "plans_per_s_per_core": round(rate / cores, 3) if cores > 0 else None,
         "num_sims": num_sims,
         "plans": len(lat),
+        "checkpoints": state_dir is not None,
     }
 
 
@@ -175,5 +187,5 @@ def run(args: argparse.Namespace) -> int:
         print("genmos bench load: --robots needs counts >= 1; --plans and --num-sims >= 1", file=sys.stderr)
         return 2
     for n in counts:
-        print(json.dumps(run_count(n, args.plans, args.num_sims)), flush=True)
+        print(json.dumps(run_count(n, args.plans, args.num_sims, args.checkpoints)), flush=True)
     return 0

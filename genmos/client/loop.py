@@ -230,19 +230,22 @@ class SearchLoop:
     # --- resuming after UNAVAILABLE --------------------------------------------------------
     def _resumable(self, fn, *args, **kwargs):
         """``fn(*args, **kwargs)``; on UNAVAILABLE wait for the server and call it again (same request id)."""
+        since = None
         while True:
             try:
                 return fn(*args, **kwargs)
             except UnavailableError as e:
-                self._await_server(e)
+                since = since or time.monotonic()
+                self._await_server(e, since)
 
-    def _await_server(self, error: UnavailableError, missing_ok: bool = False):
+    def _await_server(self, error: UnavailableError, since: float, missing_ok: bool = False):
         """Poll GetRobotBelief until the server answers (bounded, doubling waits); then follow its
         stream again. Returns the RobotBelief (None: the agent has no region yet); raises ``error``
-        when the server stays away, NotFoundError when it came back without the agent."""
-        if self.reconnect_timeout_s <= 0:
+        when the server stays away ``reconnect_timeout_s`` after ``since`` (the call's first failure),
+        NotFoundError when it came back without the agent."""
+        deadline = since + self.reconnect_timeout_s
+        if time.monotonic() >= deadline:
             raise error
-        deadline = time.monotonic() + self.reconnect_timeout_s
         delay = 0.1
         log.warning("server unavailable (%s); waiting up to %.0f s to resume %s", error, self.reconnect_timeout_s,
                     self.robot_id)
@@ -273,11 +276,13 @@ class SearchLoop:
         return rb
 
     def _create_agent(self) -> set[str]:
+        since = None
         while True:
             try:
                 return set(self.client.create_agent(self.robot_id, self.config_yaml))
             except UnavailableError as e:
-                self._await_server(e, missing_ok=True)
+                since = since or time.monotonic()
+                self._await_server(e, since, missing_ok=True)
             except AlreadyExistsError:
                 if not self.reconnects:
                     raise
@@ -286,11 +291,13 @@ class SearchLoop:
 
     def _plan(self) -> Action:
         """PlanAction; after a resume, an action the server planned but never delivered is closed first."""
+        since = None
         while True:
             try:
                 return self.client.plan_action(self.robot_id)
             except UnavailableError as e:
-                rb = self._await_server(e)
+                since = since or time.monotonic()
+                rb = self._await_server(e, since)
                 if rb is not None and rb.action_in_flight:
                     self._report_aborted(rb.action_in_flight, observe=True)
 
@@ -323,7 +330,7 @@ class SearchLoop:
                 if self.listen_error is not None:
                     if not isinstance(self.listen_error, UnavailableError):
                         raise self.listen_error
-                    self._await_server(self.listen_error)
+                    self._await_server(self.listen_error, time.monotonic())
                 if self.region_requested.is_set():
                     self.region_requested.clear()
                     self._send_region()

@@ -132,10 +132,10 @@ def test_kill9_mid_search_then_restart_completes_the_search(tmp_path):
         checked["thread"].join(60.0)
     finally:
         server.stop()
-    assert not failures, failures
-    assert loop.reconnects >= 1 and result.steps > kill_at
-    assert checked["equal"], "the restored beliefs differ from the last acknowledged ones"
-    assert result.success and result.reason == "all_found", result
+    assert not failures, (kill_at, failures)
+    assert loop.reconnects >= 1 and result.steps > kill_at, kill_at
+    assert checked["equal"], f"killed after step {kill_at}: the restored beliefs differ from the acknowledged ones"
+    assert result.success and result.reason == "all_found", (kill_at, result)
     assert list((tmp_path / "state").glob("*.ckpt")) == []  # the finished search's agent was deleted
 
 

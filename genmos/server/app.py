@@ -162,7 +162,10 @@ def _make_servicer(settings: ServerSettings, registry: AgentRegistry, stopping) 
         return GenMOSServicer(registry, listen_poll_s=settings.listen_poll_s, stopping=stopping)
     from genmos.server.checkpoint import CheckpointingServicer, CheckpointStore
 
-    store = CheckpointStore(settings.state_dir)
+    try:
+        store = CheckpointStore(settings.state_dir)
+    except OSError as e:
+        raise ServerConfigError(f"--state-dir {settings.state_dir}: {e.strerror or e}") from None
     n = store.restore_into(registry)
     log.info("state dir %s: %d agent(s) restored", settings.state_dir, n)
     return CheckpointingServicer(store, registry, listen_poll_s=settings.listen_poll_s, stopping=stopping)

@@ -15,7 +15,7 @@ from genmos.client.client import GenMOSClient
 from genmos.client.errors import FailedPreconditionError, NotFoundError
 from genmos.client.types import Box3D, Detection, MoveViewpoint, Pose
 from genmos.server import checkpoint as ck
-from genmos.server.app import ServerSettings, create_server
+from genmos.server.app import ServerConfigError, ServerSettings, create_server
 
 
 def _start(state_dir):
@@ -126,3 +126,9 @@ def test_unpickler_loads_arrays_but_no_callables():
     for obj in (os.system, ck.CheckpointStore.save):
         with pytest.raises(pickle.UnpicklingError):
             ck._AgentUnpickler(io.BytesIO(pickle.dumps(obj))).load()
+
+
+def test_an_unusable_state_dir_is_a_config_error(tmp_path):
+    (tmp_path / "file").write_text("not a directory")
+    with pytest.raises(ServerConfigError, match="--state-dir"):
+        create_server(ServerSettings(port=0, state_dir=str(tmp_path / "file" / "sub")))

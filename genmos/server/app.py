@@ -65,6 +65,8 @@ class ServerSettings:
     reflection: bool = False  # serve reflection off loopback too (always on loopback)
     limits: ServerLimits = field(default_factory=ServerLimits)
     state_dir: str | None = None  # agent checkpoints (genmos.server.checkpoint); None = in memory only
+    record_dir: str | None = None  # write one Rerun recording per agent here (genmos.record)
+    view_url: str | None = None  # stream the recordings to the Rerun viewer at this gRPC URL
 
     def check(self) -> ServerLimits:
         """Raise ServerConfigError for an unusable or unsafe setting; return the resolved limits."""
@@ -96,6 +98,7 @@ class GenMOSServer:
         self.health = health_servicer
         self.settings = settings
         self.stopping = stopping
+        self.recorder = servicer.recorder  # genmos.record: NULL_RECORDER when recording is off
 
     def set_serving(self, serving: bool = True) -> None:
         status = health_pb2.HealthCheckResponse.SERVING if serving else health_pb2.HealthCheckResponse.NOT_SERVING
@@ -104,12 +107,14 @@ class GenMOSServer:
 
     def stop(self, grace: float | None = None) -> None:
         """Health NOT_SERVING; new calls, running PlanActions and open streams end UNAVAILABLE; calls
-        already in the core get ``grace`` s to finish; then every agent is dropped."""
+        already in the core get ``grace`` s to finish; then every agent is dropped and the
+        recordings are closed."""
         self.health.enter_graceful_shutdown()
         self.stopping.set()
         self.registry.wake_streams()
         self.grpc_server.stop(self.settings.grace_s if grace is None else grace).wait()
         self.registry.reset()
+        self.recorder.close()
 
     def wait_for_termination(self, timeout: float | None = None) -> bool:
         return self.grpc_server.wait_for_termination(timeout)
@@ -156,10 +161,10 @@ def warm_up() -> bool:
     return True
 
 
-def _make_servicer(settings: ServerSettings, registry: AgentRegistry, stopping) -> GenMOSServicer:
+def _make_servicer(settings: ServerSettings, registry: AgentRegistry, stopping, recorder) -> GenMOSServicer:
     """The plain servicer, or with ``state_dir`` the checkpointing one after restoring the agents there."""
     if settings.state_dir is None:
-        return GenMOSServicer(registry, listen_poll_s=settings.listen_poll_s, stopping=stopping)
+        return GenMOSServicer(registry, listen_poll_s=settings.listen_poll_s, stopping=stopping, recorder=recorder)
     from genmos.server.checkpoint import CheckpointingServicer, CheckpointStore
 
     try:
@@ -168,7 +173,8 @@ def _make_servicer(settings: ServerSettings, registry: AgentRegistry, stopping) 
         raise ServerConfigError(f"--state-dir {settings.state_dir}: {e.strerror or e}") from None
     n = store.restore_into(registry)
     log.info("state dir %s: %d agent(s) restored", settings.state_dir, n)
-    return CheckpointingServicer(store, registry, listen_poll_s=settings.listen_poll_s, stopping=stopping)
+    return CheckpointingServicer(store, registry, listen_poll_s=settings.listen_poll_s, stopping=stopping,
+                                 recorder=recorder)
 
 
 def create_server(settings: ServerSettings | None = None, ready: bool = True) -> tuple[GenMOSServer, int]:
@@ -202,7 +208,14 @@ def create_server(settings: ServerSettings | None = None, ready: bool = True) ->
             ("grpc.so_reuseport", 0),
         ],
     )
-    servicer = _make_servicer(settings, registry, stopping)
+    recorder = None
+    if settings.record_dir is not None or settings.view_url is not None:
+        from genmos.record.recorder import Recorder
+
+        recorder = Recorder(settings.record_dir, settings.view_url)
+        log.info("recording every agent%s%s", f" into {settings.record_dir}" if settings.record_dir else "",
+                 f", streaming to {settings.view_url}" if settings.view_url else "")
+    servicer = _make_servicer(settings, registry, stopping, recorder)
     genmos_service_pb2_grpc.add_GenMOSServicer_to_server(servicer, server)
     health_servicer = health.HealthServicer(
         experimental_non_blocking=True,

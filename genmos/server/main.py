@@ -2,6 +2,11 @@
 
 Every :class:`genmos.server.limits.ServerLimits` field is a flag of the same
 name (``max_agent_bytes`` -> ``--max-agent-bytes``, sizes take K/M/G suffixes).
+
+``--record DIR`` writes one Rerun recording per agent into DIR; ``--view``
+streams the same to a live Rerun viewer (``--view-url``, default the local
+viewer's port 9876, which is spawned when a display is present and nothing
+listens there yet). See ``genmos.record``.
 """
 
 from __future__ import annotations
@@ -39,6 +44,8 @@ def _size(text: str) -> int:
         raise argparse.ArgumentTypeError(f"not a size: {text!r} (e.g. 4G, 512M, 65536)")
     return int(float(m.group(1)) * {"": 1, "K": 2**10, "M": 2**20, "G": 2**30}[m.group(2).upper()])
 
+log = logging.getLogger("genmos.server")
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--host", default="127.0.0.1", help="bind address (default loopback)")
@@ -67,10 +74,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             help=_LIMIT_HELP[f.name] + ("" if default is None else f" (default {default})"),
         )
     parser.add_argument("--log-level", default="INFO", help="logging level (DEBUG, INFO, WARNING)")
+    parser.add_argument("--record", type=str, default=None, metavar="DIR",
+                        help="write one Rerun recording (.rrd) per agent into DIR")
+    parser.add_argument("--view", action="store_true", help="stream every agent's recording to a live Rerun viewer")
+    parser.add_argument("--view-url", default=None, metavar="URL",
+                        help="the viewer's gRPC URL for --view (default rerun+http://127.0.0.1:9876/proxy, "
+                             "spawning a local viewer when a display is present)")
+
+
+def _view_url(args: argparse.Namespace) -> str | None:
+    """The URL to stream to (None without --view); spawns the local viewer when it can."""
+    if not args.view:
+        return None
+    from genmos.record.recorder import DEFAULT_VIEW_URL
+    from genmos.record.view import has_display, rerun_executable
+
+    if args.view_url is not None:
+        return args.view_url
+    exe = rerun_executable()
+    if has_display() and exe is not None:
+        import rerun as rr
+
+        rr.spawn(connect=False, executable_path=exe)  # reuses a viewer already listening on 9876
+    else:
+        log.warning("no display: streaming to %s; start a viewer there, e.g. `rerun --serve-web` and open "
+                    "http://localhost:9090 in a browser", DEFAULT_VIEW_URL)
+    return DEFAULT_VIEW_URL
 
 
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if args.view_url is not None and not args.view:
+        args.view = True
     limits = ServerLimits(**{f.name: getattr(args, f.name) for f in fields(ServerLimits)})
     settings = ServerSettings(
         host=args.host, port=args.port, max_workers=args.max_workers,
@@ -78,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
         tls_cert=args.tls_cert, tls_key=args.tls_key, tls_client_ca=args.tls_client_ca,
         auth_tokens=args.auth_tokens, insecure=args.insecure, reflection=args.reflection, limits=limits,
         state_dir=args.state_dir,
+        record_dir=args.record, view_url=_view_url(args),
     )
     try:
         return serve(settings)

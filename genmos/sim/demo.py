@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from genmos.sim.agent_config import PLANNERS, PRIORS
+from genmos.sim.agent_config import PRIORS, planner_types
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -26,7 +26,7 @@ REPO = Path(__file__).resolve().parents[2]
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", type=Path, default=REPO / "scenes" / "two-tables.yaml")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--planner", choices=PLANNERS, default="pouct")
+    p.add_argument("--planner", choices=planner_types(), default="pouct")
     p.add_argument("--prior", choices=PRIORS, default="occupancy")
     p.add_argument("--server", default=None, help="address of a running server (default: in-process)")
     p.add_argument("--out", type=Path, default=Path("out") / "demo.png", help="picture to write")
@@ -111,7 +111,8 @@ def run(args) -> int:
             if new and rec.step > 2:  # keep the belief just before the last find
                 previous["snap"].title = f"after step {rec.step - 1}, just before finding {', '.join(new)}"
                 previous["before_find"] = previous["snap"]
-            snap = snapshot_from_client(client, robot_id, f"after step {rec.step}", np.array(robot.trajectory))
+            snap = snapshot_from_client(client, robot_id, f"after step {rec.step}", np.array(robot.trajectory),
+                                        np.array(robot.driven))
             if rec.step == 1:
                 snap.title = "after step 1 (a Find)" if rec.confirmed else "after the first move"
                 snapshots.append(snap)
@@ -127,7 +128,7 @@ def run(args) -> int:
             truth = ", ".join(f"{k} at ({v[0]:.2f}, {v[1]:.2f}, {v[2]:.2f})" for k, v in out.positions.items())
             print(f"targets: {truth}")
             final = snapshot_from_client(client, robot_id, f"end (step {out.record['steps']})",
-                                         np.array(out.robot.trajectory))
+                                         np.array(out.robot.trajectory), np.array(out.robot.driven))
         finally:
             client.delete_agent(robot_id)
     rec = out.record

@@ -14,6 +14,15 @@ warnings are recorded per step; a warning saying the search cannot move
 (:data:`BLOCKING_WARNINGS`) that repeats ``stuck_after`` plans in a row ends
 the loop with reason "stuck".
 
+Resuming: when a call fails UNAVAILABLE (the server restarted, e.g. after a crash,
+with ``--state-dir``), the loop polls GetRobotBelief with doubling waits (0.1 s up
+to 2 s) for at most ``reconnect_timeout_s`` and continues from the state the
+server reports: a lost UpdateSearchRegion / ProcessObservation is sent again with
+its original ``request_id`` (the server applies it once, or answers the stored
+reply); a PlanAction whose reply was lost while the server kept its action in
+flight has that action reported aborted (the robot looks again) and is planned
+again. A server that comes back without the agent ends the loop NOT_FOUND.
+
 With ``record`` (a ``.rrd`` path) the loop records the robot's own camera
 images, when the robot gives them (an optional ``camera_images()`` method,
 see :mod:`genmos.client.robot`), after every observation, on the same
@@ -27,10 +36,18 @@ from __future__ import annotations
 import logging
 import threading
 import time
+import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from genmos.client.client import GenMOSClient
+from genmos.client.errors import (
+    AlreadyExistsError,
+    DeadlineExceededError,
+    FailedPreconditionError,
+    NotFoundError,
+    UnavailableError,
+)
 from genmos.client.robot import Robot
 from genmos.client.types import Action, Find, MoveViewpoint, Observation
 
@@ -101,7 +118,9 @@ class SearchLoop:
     once PlanAction returned a warning with the same blocking code (:data:`BLOCKING_WARNINGS`)
     this many times in a row (0: never). ``record``: a ``.rrd`` file for the
     robot's camera images (module doc). Live attributes while running:
-    ``planning_time_s``, ``update_time_s``, ``steps``.
+    ``planning_time_s``, ``update_time_s``, ``steps``. ``reconnect_timeout_s``: how long
+    the loop waits for an UNAVAILABLE server to come back before raising (0 = at once; see
+    the module doc); ``reconnects`` counts the resumes.
     """
 
     def __init__(
@@ -120,6 +139,7 @@ class SearchLoop:
         listen: bool = False,
         stuck_after: int = 3,
         record: str | None = None,
+        reconnect_timeout_s: float = 30.0,
     ):
         self.client = client
         self.robot = robot
@@ -135,6 +155,9 @@ class SearchLoop:
         self.listen = listen
         self.stuck_after = stuck_after
         self._warnings: list[str] = []  # warnings since the last step record
+        self.reconnect_timeout_s = float(reconnect_timeout_s)
+        self.reconnects = 0
+        self._listening = None
         self.record = record
         self._rec = None  # rerun RecordingStream of the camera images, while running with ``record``
         self.region_requested = threading.Event()
@@ -170,10 +193,11 @@ class SearchLoop:
         pose = self._robot_call(self.robot.camera_pose)
         self._last_pose = pose
         if obs.cloud is not None and len(obs.cloud):
-            self._timed_update(self.client.update_search_region, self.robot_id, obs.cloud, pose)
+            self._timed_update(self._resumable, self.client.update_search_region, self.robot_id, obs.cloud, pose,
+                               request_id=uuid.uuid4().hex)
         return self._timed_update(
-            self.client.process_observation, self.robot_id, pose, obs.detections,
-            objects_found=objects_found, action_id=action_id, status=status,
+            self._resumable, self.client.process_observation, self.robot_id, pose, obs.detections,
+            objects_found=objects_found, action_id=action_id, status=status, request_id=uuid.uuid4().hex,
         )
 
     def _report_aborted(self, action_id: str, observe: bool = False) -> bool:
@@ -203,8 +227,8 @@ class SearchLoop:
             return False
         try:
             self._timed_update(
-                self.client.process_observation, self.robot_id, pose, detections,
-                action_id=action_id, status="aborted",
+                self._resumable, self.client.process_observation, self.robot_id, pose, detections,
+                action_id=action_id, status="aborted", request_id=uuid.uuid4().hex,
             )
         except Exception as e:  # noqa: BLE001 - the robot already failed; the loop ends anyway
             log.warning("could not report action %s aborted: %s", action_id, e)
@@ -232,14 +256,89 @@ class SearchLoop:
         cloud = self._robot_call(self.robot.region_cloud)
         pose = self._robot_call(self.robot.camera_pose)
         self._last_pose = pose
-        self._timed_update(self.client.update_search_region, self.robot_id, cloud, pose)
+        self._timed_update(self._resumable, self.client.update_search_region, self.robot_id, cloud, pose,
+                           request_id=uuid.uuid4().hex)
         self.region_updates += 1
+
+    # --- resuming after UNAVAILABLE --------------------------------------------------------
+    def _resumable(self, fn, *args, **kwargs):
+        """``fn(*args, **kwargs)``; on UNAVAILABLE wait for the server and call it again (same request id)."""
+        since = None
+        while True:
+            try:
+                return fn(*args, **kwargs)
+            except UnavailableError as e:
+                since = since or time.monotonic()
+                self._await_server(e, since)
+
+    def _await_server(self, error: UnavailableError, since: float, missing_ok: bool = False):
+        """Poll GetRobotBelief until the server answers (bounded, doubling waits); then follow its
+        stream again. Returns the RobotBelief (None: the agent has no region yet); raises ``error``
+        when the server stays away ``reconnect_timeout_s`` after ``since`` (the call's first failure),
+        NotFoundError when it came back without the agent."""
+        deadline = since + self.reconnect_timeout_s
+        if time.monotonic() >= deadline:
+            raise error
+        delay = 0.1
+        log.warning("server unavailable (%s); waiting up to %.0f s to resume %s", error, self.reconnect_timeout_s,
+                    self.robot_id)
+        while True:
+            try:
+                rb = self.client.get_robot_belief(self.robot_id)
+                break
+            except FailedPreconditionError:
+                rb = None
+                break
+            except NotFoundError:
+                if not missing_ok:
+                    raise
+                rb = None
+                break
+            except (UnavailableError, DeadlineExceededError):
+                if time.monotonic() + delay > deadline:
+                    raise error from None
+                time.sleep(delay)
+                delay = min(2.0 * delay, 2.0)
+        self.reconnects += 1
+        log.info("resuming %s: server state %s", self.robot_id, "created" if rb is None else rb.state)
+        if self._listening is not None:
+            self._listening[0].cancel()
+            self._listening[1].join(5.0)
+            self.listen_error = None
+            self._listening = self._start_listening()
+        return rb
+
+    def _create_agent(self) -> set[str]:
+        since = None
+        while True:
+            try:
+                return set(self.client.create_agent(self.robot_id, self.config_yaml))
+            except UnavailableError as e:
+                since = since or time.monotonic()
+                self._await_server(e, since, missing_ok=True)
+            except AlreadyExistsError:
+                if not self.reconnects:
+                    raise
+                # created by the call whose reply was lost: nothing happened to it yet, so start it afresh
+                self.client.delete_agent(self.robot_id)
+
+    def _plan(self) -> Action:
+        """PlanAction; after a resume, an action the server planned but never delivered is closed first."""
+        since = None
+        while True:
+            try:
+                return self.client.plan_action(self.robot_id)
+            except UnavailableError as e:
+                since = since or time.monotonic()
+                rb = self._await_server(e, since)
+                if rb is not None and rb.action_in_flight:
+                    self._report_aborted(rb.action_in_flight, observe=True)
 
     # --- the loop ------------------------------------------------------------------------
     def run(self) -> SearchResult:
         t_start = time.perf_counter()
         clock = self.clock or (lambda: time.perf_counter() - t_start)
-        targets = set(self.client.create_agent(self.robot_id, self.config_yaml))
+        targets = self._create_agent()
         found: set[str] = set()
         false_finds = 0
         reason = "max_steps"
@@ -247,13 +346,12 @@ class SearchLoop:
         setup_warnings: tuple[str, ...] = ()
         stuck_code, stuck_count = "", 0
         failed_moves = 0
-        listening = None
         in_flight = None
         try:
             self._send_region()
             if self.listen:
-                listening = self._start_listening()
-            self.client.create_planner(self.robot_id, **self.planner)
+                self._listening = self._start_listening()
+            self._resumable(self.client.create_planner, self.robot_id, **self.planner)
             if self.record is not None:
                 self._open_recording()
             found |= set(self._send_observation(self._robot_call(self.robot.observe)).found)
@@ -269,12 +367,14 @@ class SearchLoop:
                     reason = "time_budget"
                     break
                 if self.listen_error is not None:
-                    raise self.listen_error
+                    if not isinstance(self.listen_error, UnavailableError):
+                        raise self.listen_error
+                    self._await_server(self.listen_error, time.monotonic())
                 if self.region_requested.is_set():
                     self.region_requested.clear()
                     self._send_region()
                 t0 = time.perf_counter()
-                action = self.client.plan_action(self.robot_id)
+                action = self._plan()
                 plan_s = time.perf_counter() - t0
                 self.planning_time_s += plan_s
                 self.steps += 1
@@ -317,9 +417,10 @@ class SearchLoop:
             if in_flight is not None:
                 self._report_aborted(in_flight)
         finally:
-            if listening is not None:
-                listening[0].cancel()
-                listening[1].join(5.0)
+            if self._listening is not None:
+                self._listening[0].cancel()
+                self._listening[1].join(5.0)
+                self._listening = None
             self._stop_robot()
             self._close_recording()
             if not self.keep_agent:

@@ -64,6 +64,7 @@ class ServerSettings:
     insecure: bool = False  # allow a non-loopback bind without TLS and tokens
     reflection: bool = False  # serve reflection off loopback too (always on loopback)
     limits: ServerLimits = field(default_factory=ServerLimits)
+    state_dir: str | None = None  # agent checkpoints (genmos.server.checkpoint); None = in memory only
     record_dir: str | None = None  # write one Rerun recording per agent here (genmos.record)
     view_url: str | None = None  # stream the recordings to the Rerun viewer at this gRPC URL
 
@@ -160,6 +161,22 @@ def warm_up() -> bool:
     return True
 
 
+def _make_servicer(settings: ServerSettings, registry: AgentRegistry, stopping, recorder) -> GenMOSServicer:
+    """The plain servicer, or with ``state_dir`` the checkpointing one after restoring the agents there."""
+    if settings.state_dir is None:
+        return GenMOSServicer(registry, listen_poll_s=settings.listen_poll_s, stopping=stopping, recorder=recorder)
+    from genmos.server.checkpoint import CheckpointingServicer, CheckpointStore
+
+    try:
+        store = CheckpointStore(settings.state_dir)
+    except OSError as e:
+        raise ServerConfigError(f"--state-dir {settings.state_dir}: {e.strerror or e}") from None
+    n = store.restore_into(registry)
+    log.info("state dir %s: %d agent(s) restored", settings.state_dir, n)
+    return CheckpointingServicer(store, registry, listen_poll_s=settings.listen_poll_s, stopping=stopping,
+                                 recorder=recorder)
+
+
 def create_server(settings: ServerSettings | None = None, ready: bool = True) -> tuple[GenMOSServer, int]:
     """Build, bind and start the server; return it and the bound port.
 
@@ -198,7 +215,7 @@ def create_server(settings: ServerSettings | None = None, ready: bool = True) ->
         recorder = Recorder(settings.record_dir, settings.view_url)
         log.info("recording every agent%s%s", f" into {settings.record_dir}" if settings.record_dir else "",
                  f", streaming to {settings.view_url}" if settings.view_url else "")
-    servicer = GenMOSServicer(registry, listen_poll_s=settings.listen_poll_s, stopping=stopping, recorder=recorder)
+    servicer = _make_servicer(settings, registry, stopping, recorder)
     genmos_service_pb2_grpc.add_GenMOSServicer_to_server(servicer, server)
     health_servicer = health.HealthServicer(
         experimental_non_blocking=True,

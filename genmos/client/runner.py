@@ -167,7 +167,8 @@ def run_client(
     """Parse ``argv``, connect robot and server, run the search, print JSON; returns the exit code.
 
     ``make_robot(args, section_dict)`` returns a context manager yielding the connected Robot
-    (it releases the robot on exit: lease, power, sockets). ``make_client(args)`` builds the
+    (it releases the robot on exit: lease, power, sockets); ``args.agent_config`` holds the
+    agent config (the file without the robot's section) as a dict. ``make_client(args)`` builds the
     GenMOS client (default: ``GenMOSClient(args.server)``).
     """
     args = parser.parse_args(argv)
@@ -180,6 +181,7 @@ def run_client(
     except ConfigError as e:
         print(f"{parser.prog}: {args.config}: {e}", file=sys.stderr)
         return 2
+    args.agent_config = yaml.safe_load(agent_yaml) or {}  # for make_robot (e.g. the region to crop clouds to)
     robot_id = args.robot_id or own.get("robot_id") or parser.prog
     client = make_client(args) if make_client else GenMOSClient(args.server)
     try:

@@ -43,6 +43,7 @@ class _Robots:
     @contextlib.contextmanager
     def __call__(self, args, section):
         self.section = section
+        self.agent_config = args.agent_config
         try:
             yield self.robot
         finally:
@@ -62,6 +63,7 @@ def test_a_search_prints_json_and_exits_zero(tmp_path, address, capsys):
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert code == 0 and out["success"] and out["found"] == ["cup"] and out["reason"] == "all_found"
     assert robots.section == {"robot_id": "box-1", "speed": 0.5}
+    assert robots.agent_config["objects"] == [{"id": "cup", "size": 0.2}] and "boxbot" not in robots.agent_config
     assert robots.closed and robots.robot.stopped == 1
 
 

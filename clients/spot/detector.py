@@ -138,7 +138,7 @@ def lift_detection(det: Detection2D, object_id: str, depth, world_frame: str,
 
 
 def box_points(det: Detection2D, depth, settings: DetectorSettings) -> np.ndarray:
-    """(N, 3) optical-frame points of the depth pixels inside ``det.box``, near the median depth."""
+    """(N, 3) optical-frame points of the depth pixels inside ``det.box``, near the object's median depth."""
     kd = Intrinsics.from_image(depth)
     kc = Intrinsics.from_image(det.image) if det.image is not None and det.image.source.HasField("pinhole") else kd
     u0, v0, u1, v1 = det.box
@@ -149,7 +149,14 @@ def box_points(det: Detection2D, depth, settings: DetectorSettings) -> np.ndarra
     pts = backproject(d, kd, mask=inside)
     if len(pts) == 0:
         return pts
-    med = float(np.median(pts[:, 2]))
+    # the object's depth: the median over the box's central part (where the object is; the
+    # edges of a box hold background), or over the whole box when the center has no depth
+    f = (1.0 - settings.center_fraction) / 2.0
+    cu0, cu1 = du0 + f * (du1 - du0), du1 - f * (du1 - du0)
+    cv0, cv1 = dv0 + f * (dv1 - dv0), dv1 - f * (dv1 - dv0)
+    center = backproject(d, kd, mask=(u >= np.floor(cu0)) & (u <= np.ceil(cu1)) & (v >= np.floor(cv0))
+                         & (v <= np.ceil(cv1)))
+    med = float(np.median((center if len(center) else pts)[:, 2]))
     return pts[np.abs(pts[:, 2] - med) <= settings.depth_band_m]
 
 

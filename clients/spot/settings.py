@@ -48,6 +48,7 @@ class DetectorSettings:
     labels: dict[str, str] = field(default_factory=dict)  # model label -> GenMOS object id (default: same)
     box_percentiles: tuple[float, float] = (10.0, 90.0)  # robust extents of the depth points in a box
     depth_band_m: float = 0.25  # keep box points within this of the median depth (drops background)
+    center_fraction: float = 0.5  # the median depth is taken over this central part of the box
     min_depth_pixels: int = 5  # fewer valid depth pixels in a box -> label-only detection
     min_box_size_m: float = 0.05
 
@@ -95,6 +96,7 @@ _POSITIVE = {
     "port", "rpc_timeout_s", "time_sync_timeout_s", "stop_retry_s", "max_depth_m", "stride",
     "arm_reach_m", "max_walk_m", "arm_move_s", "move_timeout_s", "feedback_interval_s",
     "max_linear_speed", "max_angular_speed", "min_box_size_m", "depth_band_m", "stand_distance_m",
+    "center_fraction",
 }
 
 
@@ -113,6 +115,8 @@ def parse_settings(section: dict | None) -> SpotSettings:
     lo, hi = s.detector.box_percentiles
     if not 0 <= lo < hi <= 100:
         raise SettingsError(f"spot.detector.box_percentiles must be 0 <= lo < hi <= 100, got {[lo, hi]}")
+    if s.detector.center_fraction > 1:
+        raise SettingsError("spot.detector.center_fraction must be in (0, 1]")
     if not s.cloud.min_depth_m < s.cloud.max_depth_m:
         raise SettingsError("spot.cloud.min_depth_m must be below max_depth_m")
     return s

@@ -194,6 +194,7 @@ class FakeSpotState:
     commands: list = field(default_factory=list)  # kinds, in order
     stops: int = 0
     gripper: list = field(default_factory=list)  # "open" / "close"
+    hand_path: list = field(default_factory=list)  # hand positions reached by arm moves
     fail_arm_moves: int = 0  # the next N arm moves stall (the hand stays)
     refuse_moves: int = 0  # the next N move commands are refused (behavior fault)
     drop_after_moves: int | None = None  # the server goes down on this move command
@@ -602,6 +603,7 @@ class Command(robot_command_service_pb2_grpc.RobotCommandServiceServicer):
                     a.arm_cartesian_feedback.status = _ARM.STATUS_TRAJECTORY_STALLED
                 else:
                     st.hand = goal
+                    st.hand_path.append(goal[:3, 3].copy())
                     st.commands.append("arm")
                     a.arm_cartesian_feedback.status = _ARM.STATUS_TRAJECTORY_COMPLETE
             if sync.gripper_command.HasField("claw_gripper_command"):

@@ -31,7 +31,7 @@ class Intrinsics:
     rows: int
 
     @staticmethod
-    def from_image(image_response) -> "Intrinsics":
+    def from_image(image_response) -> Intrinsics:
         src = image_response.source
         if not src.HasField("pinhole"):
             raise ValueError(f"image source {src.name!r} has no pinhole camera model")
@@ -43,7 +43,7 @@ class Intrinsics:
         return Intrinsics(float(k.focal_length.x), float(k.focal_length.y),
                           float(k.principal_point.x), float(k.principal_point.y), int(cols), int(rows))
 
-    def to_other(self, other: "Intrinsics", u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def to_other(self, other: Intrinsics, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pixel coordinates in this camera -> the same rays' pixels in ``other`` (same optical frame)."""
         return ((u - self.cx) / self.fx * other.fx + other.cx, (v - self.cy) / self.fy * other.fy + other.cy)
 

@@ -33,7 +33,13 @@ from genmos.client.types import Detection, Find, MoveViewpoint, Observation, Pos
 from .cloud import crop_to_box, decode_depth, depth_cloud_in_world
 from .connection import SpotConnection, send_stop
 from .detector import Detector, lift_detection
-from .frames import FrameError, camera_pose_from_image, se3_to_matrix, snapshot_tform, world_tform_sensor
+from .frames import (
+    FrameError,
+    camera_pose_from_image,
+    se3_to_matrix,
+    snapshot_tform,
+    world_tform_sensor,
+)
 from .motion import Unreachable, build_move_command, plan_move, wait_for_move
 from .settings import SpotSettings
 

@@ -6,6 +6,7 @@ value raises :class:`SettingsError` naming the key's path (``spot.motion.arm_rea
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any, get_args, get_origin, get_type_hints
 
@@ -151,7 +152,7 @@ def _value(tp, v, path: str):
     if tp in (int, float):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or (tp is int and not isinstance(v, int)):
             raise SettingsError(f"{path} must be a number{' (integer)' if tp is int else ''}, got {v!r}")
-        if v != v or v in (float("inf"), float("-inf")):
+        if not math.isfinite(v):
             raise SettingsError(f"{path} must be finite, got {v!r}")
         if key in _POSITIVE and v <= 0:
             raise SettingsError(f"{path} must be > 0, got {v!r}")
@@ -180,6 +181,6 @@ def _value(tp, v, path: str):
 
 
 def _signed(x, path: str) -> float:
-    if isinstance(x, bool) or not isinstance(x, (int, float)) or x != x or abs(x) == float("inf"):
+    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
         raise SettingsError(f"{path} must be a finite number, got {x!r}")
     return float(x)

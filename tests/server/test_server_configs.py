@@ -4,6 +4,7 @@ from pathlib import Path
 
 import pytest
 
+from genmos.client.runner import split_config
 from genmos.config import load_agent_config
 
 CONFIGS = sorted((Path(__file__).resolve().parents[2] / "configs").glob("*.yaml"))
@@ -15,7 +16,7 @@ def test_the_expected_configs_exist():
 
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
 def test_config_loads(path):
-    cfg = load_agent_config(path.read_text())
+    cfg = load_agent_config(split_config(path.read_text(), path.stem)[0])  # without the robot's section
     sr = cfg.search_region
     assert sr.octree_size * sr.res >= max(sr.region_size) - 1e-9, "the octree cube covers the region"
     for o in cfg.objects:

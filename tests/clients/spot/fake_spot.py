@@ -29,12 +29,14 @@ from pathlib import Path
 import grpc
 import numpy as np
 from bosdyn.api import (
+    arm_command_pb2,
     auth_pb2,
     auth_service_pb2_grpc,
     basic_command_pb2,
     directory_pb2,
     directory_service_pb2_grpc,
     geometry_pb2,
+    gripper_command_pb2,
     header_pb2,
     image_pb2,
     image_service_pb2_grpc,
@@ -54,15 +56,18 @@ from bosdyn.api import (
     time_sync_service_pb2_grpc,
     world_object_pb2,
 )
-from bosdyn.api import arm_command_pb2
-from bosdyn.api import gripper_command_pb2
 from cryptography import x509
 from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
 from google.protobuf import wrappers_pb2
 
-from genmos.client.geometry import OPTICAL_R_CAMERA, matrix_to_quat, quat_from_yaw_pitch, quat_to_matrix
+from genmos.client.geometry import (
+    OPTICAL_R_CAMERA,
+    matrix_to_quat,
+    quat_from_yaw_pitch,
+    quat_to_matrix,
+)
 
 USER, PASSWORD = "operator", "correct horse"
 BODY_Z = 0.5  # body origin height above the ground (vision z = 0)
@@ -77,7 +82,7 @@ HFOV_DEG = 60.0
 # --- TLS ------------------------------------------------------------------------------------
 def make_certs(directory: Path) -> tuple[Path, bytes, bytes]:
     """A test CA and a ``*.spot.robot`` leaf it signs: (CA PEM path, leaf key PEM, leaf cert PEM)."""
-    now = datetime.datetime.now(datetime.timezone.utc)
+    now = datetime.datetime.now(datetime.UTC)
     ca_key = ec.generate_private_key(ec.SECP256R1())
     ca_name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "GenMOS fake Spot test CA")])
     ca = (x509.CertificateBuilder().subject_name(ca_name).issuer_name(ca_name)
@@ -524,7 +529,7 @@ _PROC = basic_command_pb2.RobotCommandFeedbackStatus.STATUS_PROCESSING
 class Command(robot_command_service_pb2_grpc.RobotCommandServiceServicer):
     """Executes stand / stop / safe power off, SE2 trajectories, Cartesian hand goals and the claw."""
 
-    def __init__(self, state, fake: "FakeSpot"):
+    def __init__(self, state, fake: FakeSpot):
         self.state, self.fake = state, fake
         self.feedback: dict[int, tuple[robot_command_pb2.RobotCommandFeedback, list]] = {}
         self.next_id = 1
@@ -656,7 +661,7 @@ class FakeSpot:
         self.server = None
         self.stopped = threading.Event()
 
-    def start(self) -> "FakeSpot":
+    def start(self) -> FakeSpot:
         server = grpc.server(futures.ThreadPoolExecutor(max_workers=8), interceptors=[_TokenCheck(self.state)])
         robot_id_service_pb2_grpc.add_RobotIdServiceServicer_to_server(RobotId(), server)
         auth_service_pb2_grpc.add_AuthServiceServicer_to_server(Auth(self.state), server)

@@ -8,10 +8,13 @@ from bosdyn.api import geometry_pb2, image_pb2
 from bosdyn.client import math_helpers
 from bosdyn.client.frame_helpers import get_a_tform_b
 from fake_spot import raycast, render, tform, to_proto
-from scipy.spatial.transform import Rotation
-
-from genmos.client.geometry import OPTICAL_R_CAMERA, look_at, quat_to_matrix
-from genmos_clients.spot.cloud import Intrinsics, backproject, crop_to_box, decode_depth, depth_cloud_in_world
+from genmos_clients.spot.cloud import (
+    Intrinsics,
+    backproject,
+    crop_to_box,
+    decode_depth,
+    depth_cloud_in_world,
+)
 from genmos_clients.spot.detector import Detection2D, lift_detection
 from genmos_clients.spot.frames import FrameError, camera_pose_from_image, snapshot_tform
 from genmos_clients.spot.motion import Unreachable, build_move_command, plan_move
@@ -22,6 +25,9 @@ from genmos_clients.spot.settings import (
     SettingsError,
     parse_settings,
 )
+from scipy.spatial.transform import Rotation
+
+from genmos.client.geometry import OPTICAL_R_CAMERA, look_at, quat_to_matrix
 
 
 def _snapshot(edges: dict) -> geometry_pb2.FrameTreeSnapshot:
@@ -240,3 +246,20 @@ def test_settings_defaults_are_the_sdk_names_and_errors_name_the_key():
         parse_settings({})
     with pytest.raises(SettingsError, match="spot.power_on must be true or false"):
         parse_settings({"power_on": "yes", "detector": {"type": "none"}})
+
+
+def test_the_shipped_config_has_every_spot_setting_and_they_parse():
+    import dataclasses
+    from pathlib import Path
+
+    from genmos.client.runner import split_config
+    from genmos_clients.spot.settings import SpotSettings
+
+    text = (Path(__file__).resolve().parents[3] / "configs" / "spot.yaml").read_text()
+    _, own = split_config(text, "spot")
+    s = parse_settings(own)
+    assert set(own) == {f.name for f in dataclasses.fields(SpotSettings)}  # every key is shown
+    for sub in ("hand", "cloud", "detector", "motion"):
+        assert set(own[sub]) == {f.name for f in dataclasses.fields(getattr(s, sub))}
+    assert s == dataclasses.replace(parse_settings({"detector": {"service": "object-detector",
+                                                                 "model": "genmos-objects"}}), robot_id="spot")

@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import AGENT_YAML, spot_section
+from genmos_clients.spot.main import main
 
 from genmos.client.client import GenMOSClient
 from genmos.client.errors import GenMOSClientError
 from genmos.client.geometry import look_at, quat_to_matrix
-from genmos_clients.spot.main import main
 
 SCRIPT = shutil.which("genmos-spot", path=str(Path(sys.executable).parent))
 
@@ -53,7 +53,7 @@ def test_console_script_finds_the_target(tmp_path, fake, genmos_server, spot_env
     server, _ = genmos_server
     env = {k: v for k, v in os.environ.items() if not k.startswith("BOSDYN_")} | spot_env
     proc = subprocess.run([SCRIPT, *_argv(_config(tmp_path, fake), server, "--max-steps", "20")],
-                          env=env, capture_output=True, text=True, timeout=120)
+                          env=env, capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = _last_json(proc.stdout)
     assert out["success"] and out["found"] == ["cat"] and out["reason"] == "all_found"
@@ -74,7 +74,7 @@ def test_wrong_credentials_exit_2_with_a_clear_message(tmp_path, fake, genmos_se
     env = {k: v for k, v in os.environ.items() if not k.startswith("BOSDYN_")}
     env |= {"BOSDYN_CLIENT_USERNAME": "operator", "BOSDYN_CLIENT_PASSWORD": "wrong"}
     proc = subprocess.run([SCRIPT, *_argv(_config(tmp_path, fake), server)], env=env,
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=60, check=False)
     assert proc.returncode == 2
     assert "refused the login of user 'operator'" in proc.stderr and "BOSDYN_CLIENT_PASSWORD" in proc.stderr
     assert "wrong" not in proc.stderr.replace("wrong credentials", "")  # the password is never printed
@@ -161,3 +161,27 @@ def test_a_detection_in_an_unknown_frame_is_dropped_with_a_warning(tmp_path, fak
     caplog.clear()
     assert main(_argv(cfg, genmos_server[0], "--max-steps", "4")) == 0
     assert _last_json(capsys.readouterr().out)["found"] == ["cat"] and "dropped" not in caplog.text
+
+
+def test_ctrl_c_stops_the_robot_returns_the_lease_and_exits_130(tmp_path, fake, genmos_server, spot_env):
+    import signal
+    import time
+
+    fake.state.world.label = "not_a_target"  # nothing is ever detected: the search runs on
+    server, _ = genmos_server
+    env = {k: v for k, v in os.environ.items() if not k.startswith("BOSDYN_")} | spot_env
+    proc = subprocess.Popen([SCRIPT, *_argv(_config(tmp_path, fake), server, "--max-steps", "100")],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 90
+        while "arm" not in fake.state.commands and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert "arm" in fake.state.commands, "the search never moved the arm"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err[-3000:]
+    assert "interrupted; the robot was stopped" in err
+    assert fake.state.commands[-1] == "stop" and fake.state.stops == 1 and fake.state.lease_holder == ""

@@ -24,7 +24,7 @@ from bosdyn.api import gripper_command_pb2, image_pb2
 from bosdyn.client.exceptions import Error as BosdynError
 from bosdyn.client.exceptions import ResponseError, RpcError
 from bosdyn.client.frame_helpers import get_vision_tform_body
-from bosdyn.client.image import build_image_request
+from bosdyn.client.image import UnknownImageSourceError, build_image_request
 from bosdyn.client.network_compute_bridge_client import ExternalServerError
 from bosdyn.client.robot_command import RobotCommandBuilder
 
@@ -86,7 +86,14 @@ class SpotRobot:
                                    pixel_format=image_pb2.Image.PIXEL_FORMAT_RGB_U8)
 
     def _get_images(self, requests) -> list:
-        return list(self.conn.image.get_image(requests, timeout=self.timeout))
+        try:
+            return list(self.conn.image.get_image(requests, timeout=self.timeout))
+        except UnknownImageSourceError:
+            asked = [r.image_source_name for r in requests]
+            known = sorted(src.name for src in self.conn.image.list_image_sources(timeout=self.timeout))
+            missing = [a for a in asked if a not in known] or asked
+            raise ValueError(f"Spot has no image source {missing}; its sources are {known} "
+                             "(check spot.hand and spot.cloud.body_depth_sources)") from None
 
     def _note_hand_depth(self, depth) -> None:
         self._pose = camera_pose_from_image(depth, self.s.world_frame)

@@ -252,8 +252,9 @@ def test_the_shipped_config_has_every_spot_setting_and_they_parse():
     import dataclasses
     from pathlib import Path
 
-    from genmos.client.runner import split_config
     from genmos_clients.spot.settings import SpotSettings
+
+    from genmos.client.runner import split_config
 
     text = (Path(__file__).resolve().parents[3] / "configs" / "spot.yaml").read_text()
     _, own = split_config(text, "spot")

@@ -78,7 +78,7 @@ spot:
     arm_reach_m: 0.95
     max_walk_m: 6.0
     body_height_m: 0.0
-    arm_move_s: 2.0
+    arm_move_s: 2.0          # least hand trajectory time; longer while the body walks
     move_timeout_s: 30.0
     feedback_interval_s: 0.1
     max_linear_speed: 0.5

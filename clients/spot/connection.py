@@ -69,7 +69,7 @@ def connect(host: str, s: SpotSettings, need_ncb: bool):
     robot = sdk.create_robot(host)
     robot.update_secure_channel_port(s.port)
     with contextlib.ExitStack() as stack:
-        stack.callback(robot._shutdown)  # time-sync and token refresh threads (Robot.__exit__ does the same)
+        stack.enter_context(robot)  # on exit: stops the SDK's time-sync and token refresh threads
         try:
             robot.authenticate(user, password, timeout=s.rpc_timeout_s)
         except InvalidLoginError:

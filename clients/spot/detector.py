@@ -16,13 +16,14 @@ from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from bosdyn.api import image_pb2
 from bosdyn.api import network_compute_bridge_pb2 as ncb_pb2
 from google.protobuf import wrappers_pb2
 
 from genmos.client.types import Box3D, Detection, Pose
 
 from .cloud import Intrinsics, backproject, decode_depth
-from .frames import snapshot_tform, transform_points
+from .frames import FrameError, snapshot_tform, transform_points
 from .settings import DetectorSettings
 
 log = logging.getLogger("genmos_clients.spot.detector")
@@ -31,7 +32,8 @@ log = logging.getLogger("genmos_clients.spot.detector")
 @dataclass(frozen=True)
 class Detection2D:
     """A 2D detection: ``label`` (the model's), ``score``, ``box`` (u0, v0, u1, v1) in pixels of
-    ``image`` (an ImageResponse: intrinsics, size), expressed in ``frame_name`` of ``snapshot``."""
+    ``image`` (an ImageResponse: intrinsics, size; None = the depth image's own pixel grid),
+    expressed in ``frame_name`` of ``snapshot``."""
 
     label: str
     score: float
@@ -82,17 +84,28 @@ class NetworkComputeBridgeDetector:
 
     def detect(self, color, depth) -> list[Detection2D]:
         resp = self.client.network_compute_bridge_command(self.request(), timeout=self.timeout)
+        captured = _captured_image(resp)
         out: list[Detection2D] = []
         for key, output in resp.output_images.items():
-            image = output.image_response
+            image = output.image_response if output.image_response.shot.frame_name_image_sensor else captured
             for obj in output.object_in_image:
-                det = _from_world_object(obj, image, key)
+                det = _from_world_object(obj, image, key, fallback=depth)
                 if det is not None and det.score >= self.settings.min_confidence:
                     out.append(det)
         return out
 
 
-def _from_world_object(obj, image, key: str) -> Detection2D | None:
+def _captured_image(resp):
+    """The image the bridge captured (``image_responses``) as an ImageResponse, or None."""
+    for cap in resp.image_responses:
+        if cap.shot.frame_name_image_sensor:
+            return image_pb2.ImageResponse(shot=cap.shot, source=cap.source)
+    return None
+
+
+def _from_world_object(obj, image, key: str, fallback=None) -> Detection2D | None:
+    """A WorldObject's box in ``image`` (None: the bridge returned no image; then the object's own
+    frame, else the registered depth image ``fallback``, gives frame and snapshot)."""
     verts = obj.image_properties.coordinates.vertexes
     if not verts:
         log.warning("network compute output %r: object %r has no image coordinates; ignored", key, obj.name)
@@ -105,9 +118,11 @@ def _from_world_object(obj, image, key: str) -> Detection2D | None:
         conf = wrappers_pb2.FloatValue()
         obj.additional_properties.Unpack(conf)
         score = float(conf.value)
-    frame = obj.image_properties.frame_name_image_coordinates or image.shot.frame_name_image_sensor
+    source = image if image is not None else fallback
+    frame = obj.image_properties.frame_name_image_coordinates or (
+        source.shot.frame_name_image_sensor if source is not None else "")
     snapshot = obj.transforms_snapshot if obj.transforms_snapshot.child_to_parent_edge_map else (
-        image.shot.transforms_snapshot)
+        source.shot.transforms_snapshot if source is not None else None)
     return Detection2D(label, score, (min(us), min(vs), max(us), max(vs)), image, frame, snapshot)
 
 
@@ -122,6 +137,8 @@ def lift_detection(det: Detection2D, object_id: str, depth, world_frame: str,
     pixels through both images' intrinsics. Points within ``depth_band_m`` of the median depth
     are kept; the box spans their ``box_percentiles`` in world x, y, z (at least ``min_box_size_m``).
     """
+    if det.snapshot is None:
+        raise FrameError(f"the detection gives no transform snapshot to place frame {det.frame_name!r}")
     world_tform_det = snapshot_tform(det.snapshot, world_frame, det.frame_name)  # FrameError if unknown
     score = float(np.clip(det.score, 0.0, 1.0))
     if depth is None:

@@ -40,6 +40,7 @@ class MovePlan:
     world_tform_hand: np.ndarray
     shoulder_distance: float
     walk_distance: float
+    turn: float  # heading change of the body, radians
 
 
 class Unreachable(Exception):
@@ -70,7 +71,8 @@ def plan_move(goal: Pose, hand_tform_sensor: np.ndarray, world_tform_body: np.nd
                           f"(arm_reach_m {m.arm_reach_m})")
     if walk > m.max_walk_m:
         raise Unreachable(f"the stand pose is {walk:.2f} m away (max_walk_m {m.max_walk_m})")
-    return MovePlan(float(stand[0]), float(stand[1]), heading, world_tform_hand, reach, walk)
+    turn = float(np.angle(np.exp(1j * (heading - _yaw(world_tform_body)))))
+    return MovePlan(float(stand[0]), float(stand[1]), heading, world_tform_hand, reach, walk, turn)
 
 
 def build_move_command(plan: MovePlan, world_frame: str, m: MotionSettings):
@@ -81,8 +83,14 @@ def build_move_command(plan: MovePlan, world_frame: str, m: MotionSettings):
     p = plan.world_tform_hand[:3, 3]
     qw, qx, qy, qz = quat_xyzw_to_wxyz(matrix_to_quat(plan.world_tform_hand[:3, :3]))
     arm = RobotCommandBuilder.arm_pose_command(float(p[0]), float(p[1]), float(p[2]), qw, qx, qy, qz,
-                                               world_frame, seconds=m.arm_move_s)
+                                               world_frame, seconds=arm_seconds(plan, m))
     return RobotCommandBuilder.build_synchro_command(mobility, arm)
+
+
+def arm_seconds(plan: MovePlan, m: MotionSettings) -> float:
+    """Hand trajectory duration: ``arm_move_s``, or as long as the walk takes at the speed limits
+    (the hand goal is in the world frame, so the arm arrives with the body, not ahead of it)."""
+    return max(m.arm_move_s, plan.walk_distance / m.max_linear_speed + abs(plan.turn) / m.max_angular_speed)
 
 
 def _mobility_params(m: MotionSettings):
@@ -104,7 +112,7 @@ _CMD = basic_command_pb2.RobotCommandFeedbackStatus
 def wait_for_move(command_client, cmd_id: int, m: MotionSettings, rpc_timeout: float) -> tuple[bool, str]:
     """Poll ``robot_command_feedback`` until body and arm arrived (True) or failed / timed out (False).
 
-    Body done: SE2 trajectory STATUS_AT_GOAL (or STOPPED). Arm done: Cartesian
+    Body done: SE2 trajectory STATUS_AT_GOAL, or STATUS_NEAR_GOAL with the body settled. Arm done: Cartesian
     STATUS_TRAJECTORY_COMPLETE; STALLED or CANCELLED fail. A command no longer processing
     (overridden, timed out, robot frozen) fails. Returns (ok, why).
     """
@@ -118,7 +126,9 @@ def wait_for_move(command_client, cmd_id: int, m: MotionSettings, rpc_timeout: f
         arm_status = arm.arm_cartesian_feedback.status
         if arm_status in (_ARM.STATUS_TRAJECTORY_STALLED, _ARM.STATUS_TRAJECTORY_CANCELLED):
             return False, f"the arm did not reach the goal: {_ARM.Status.Name(arm_status)}"
-        body_done = mob.se2_trajectory_feedback.status == _SE2.STATUS_AT_GOAL
+        se2 = mob.se2_trajectory_feedback
+        body_done = se2.status == _SE2.STATUS_AT_GOAL or (
+            se2.status == _SE2.STATUS_NEAR_GOAL and se2.body_movement_status == _SE2.BODY_STATUS_SETTLED)
         if body_done and arm_status == _ARM.STATUS_TRAJECTORY_COMPLETE:
             return True, "arrived"
         if time.monotonic() >= deadline:

@@ -63,7 +63,7 @@ class MotionSettings:
     arm_reach_m: float = 0.95  # hand goals farther than this from the shoulder are unreachable
     max_walk_m: float = 6.0  # refuse stand poses farther than this from the current body position
     body_height_m: float = 0.0  # relative to the nominal stand height
-    arm_move_s: float = 2.0  # requested duration of the hand trajectory
+    arm_move_s: float = 2.0  # least duration of the hand trajectory (longer while the body walks)
     move_timeout_s: float = 30.0  # give up waiting for the body + arm to arrive
     feedback_interval_s: float = 0.1
     max_linear_speed: float = 0.5  # m/s, walking speed limit

@@ -220,6 +220,11 @@ def test_plan_move_stands_behind_the_goal_and_commands_the_hand_qw_first():
     se2 = cmd.synchronized_command.mobility_command.se2_trajectory_request
     assert se2.se2_frame_name == "vision"
     assert se2.trajectory.points[-1].pose.angle == pytest.approx(heading)
+    # the hand trajectory lasts as long as the walk at the speed limits (the arm arrives with the body)
+    t = arm.pose_trajectory_in_task.points[-1].time_since_reference
+    walk = np.hypot(plan.body_x, plan.body_y)
+    assert plan.walk_distance == pytest.approx(walk)
+    assert t.seconds + t.nanos * 1e-9 == pytest.approx(walk / m.max_linear_speed + heading / m.max_angular_speed)
 
 
 def test_plan_move_refuses_goals_out_of_reach():
@@ -264,3 +269,25 @@ def test_the_shipped_config_has_every_spot_setting_and_they_parse():
         assert set(own[sub]) == {f.name for f in dataclasses.fields(getattr(s, sub))}
     assert s == dataclasses.replace(parse_settings({"detector": {"service": "object-detector",
                                                                  "model": "genmos-objects"}}), robot_id="spot")
+
+
+def test_world_object_to_2d_detection_label_confidence_and_fallback_frame():
+    from bosdyn.api import world_object_pb2
+    from genmos_clients.spot.detector import _from_world_object
+    from google.protobuf import wrappers_pb2
+
+    snap = _snapshot({"vision": ("", np.eye(4)), "hand_color_image_sensor": ("vision", np.eye(4))})
+    depth = _depth_image(np.ones((4, 4)), 4.0, 1.5, 1.5, frame="hand_color_image_sensor", snapshot=snap)
+    obj = world_object_pb2.WorldObject(name="obj 3_label_toy_cat")
+    for u, v in ((5, 7), (20, 7), (20, 30), (5, 30)):
+        obj.image_properties.coordinates.vertexes.add(x=u, y=v)
+    obj.additional_properties.Pack(wrappers_pb2.FloatValue(value=0.7))
+    det = _from_world_object(obj, None, "detections", fallback=depth)  # the bridge sent no image back
+    assert (det.label, det.box, det.frame_name) == ("toy_cat", (5, 7, 20, 30), "hand_color_image_sensor")
+    assert det.score == pytest.approx(0.7) and det.image is None and det.snapshot == snap
+    obj.name, obj.image_properties.frame_name_image_coordinates = "cat", "elsewhere"
+    obj.ClearField("additional_properties")
+    det = _from_world_object(obj, None, "detections", fallback=depth)
+    assert (det.label, det.score, det.frame_name) == ("cat", 1.0, "elsewhere")
+    with pytest.raises(FrameError, match="elsewhere"):
+        lift_detection(det, "cat", depth, "vision", DetectorSettings())

@@ -2,7 +2,7 @@
 # Boston Dynamics Spot"): local regions of about 9 m^2 x 1.5 m (two tables and a
 # board) or 7.5 m^2 x 2.2 m (kitchen); 32^3 octree; gripper depth ~1.5 m.
 # Frames: world = Spot's `vision` frame (visual-inertial odometry: fixed to the world, drifts
-# slowly over a long search; the thesis used it the same way), meters, z up.
+# slowly over a long search; the thesis localized in a GraphNav map instead), meters, z up.
 # Run: genmos-spot --config configs/spot.yaml --robot HOST (clients/spot/README.md).
 search_region:
   octree_size: 32            # thesis: 32 x 32 x 32 on Spot

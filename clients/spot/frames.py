@@ -2,7 +2,7 @@
 
 The GenMOS world frame is Spot's ``vision`` frame by default: fixed to the
 world as the robot's visual-inertial odometry estimates it, so it drifts
-slowly over a long search (the thesis used it the same way). Image sensor
+slowly over a long search. Image sensor
 frames (``frame_name_image_sensor``) are optical: z forward, x right, y down;
 GenMOS cameras look along +x, so poses pass through
 :func:`genmos.client.geometry.optical_to_camera`. Spot quaternions are

@@ -7,10 +7,10 @@ import argparse
 import numpy as np
 import pytest
 import yaml
-from conftest import AGENT_YAML, spot_section
 from fake_spot import H, W
 from genmos_clients.spot.frames import matrix_to_pose
 from genmos_clients.spot.main import make_robot
+from spot_test_config import AGENT_YAML, spot_section
 
 from genmos.client.geometry import look_at, optical_to_camera, quat_to_matrix
 from genmos.client.types import Find, MoveViewpoint

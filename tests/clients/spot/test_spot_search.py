@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import AGENT_YAML, spot_section
 from genmos_clients.spot.main import main
+from spot_test_config import AGENT_YAML, spot_section
 
 from genmos.client.client import GenMOSClient
 from genmos.client.errors import GenMOSClientError

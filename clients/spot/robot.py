@@ -74,6 +74,7 @@ class SpotRobot:
         self._pose: Pose | None = None  # camera pose of the last hand capture since the last motion
         self._last_detected: set[str] = set()
         self._last_images: dict[str, np.ndarray] = {}
+        self._hand_sensor: np.ndarray | None = None
 
     # --- images --------------------------------------------------------------------------
     def _depth_request(self, source: str):
@@ -224,7 +225,13 @@ class SpotRobot:
 
     # --- frames ----------------------------------------------------------------------------
     def _hand_tform_sensor(self) -> np.ndarray:
-        """The hand camera's optical frame in the hand frame (hand_depth source's snapshot)."""
+        """The hand camera's optical frame in the hand frame (hand_depth source's snapshot; the
+        camera is rigid on the hand, so it is read once)."""
+        if self._hand_sensor is None:
+            self._hand_sensor = self._read_hand_tform_sensor()
+        return self._hand_sensor
+
+    def _read_hand_tform_sensor(self) -> np.ndarray:
         (depth,) = self._get_images([self._depth_request(self.s.hand.depth_source)])
         shot = depth.shot
         try:

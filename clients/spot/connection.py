@@ -76,7 +76,8 @@ def connect(host: str, s: SpotSettings, need_ncb: bool):
             raise SpotConnectError(f"Spot at {host} refused the login of user {user!r}: check "
                                    f"{USERNAME_ENV} / {PASSWORD_ENV}") from None
         except RpcError as e:
-            raise SpotConnectError(f"cannot reach Spot at {host}:{s.port}: {type(e).__name__}: {e}") from None
+            raise SpotConnectError(f"cannot reach Spot at {host}:{s.port} ({type(e).__name__}): is the robot on "
+                                   "and reachable, and are spot.port and spot.ca_cert (TLS) right?") from None
         try:
             robot.time_sync.wait_for_sync(timeout_sec=s.time_sync_timeout_s)
         except BosdynError as e:

@@ -77,3 +77,18 @@ def test_an_unknown_image_source_is_a_clear_error(fake, spot_env):
     with _robot(fake, hand="{depth_source: hand_depth_typo}") as robot, pytest.raises(ValueError, match=msg):
         robot.camera_pose()
     assert fake.state.lease_holder == ""  # the lease is returned after the error too
+
+
+def test_a_wrong_or_missing_robot_ca_is_a_clear_connect_error(fake, spot_env, tmp_path):
+    from fake_spot import make_certs
+    from genmos_clients.spot.connection import SpotConnectError
+
+    (tmp_path / "other").mkdir()
+    other_ca, _, _ = make_certs(tmp_path / "other")  # a CA that did not sign the robot's certificate
+    with pytest.raises(SpotConnectError, match=r"cannot reach Spot at 127\.0\.0\.1:\d+ .*spot\.ca_cert"), \
+            _robot(fake, ca_cert=str(other_ca)):
+        pass
+    with pytest.raises(SpotConnectError, match="cannot load the robot CA certificate '/nonexistent/ca.pem'"), \
+            _robot(fake, ca_cert="/nonexistent/ca.pem"):
+        pass
+    assert fake.state.token == ""  # never logged in

@@ -210,7 +210,8 @@ class FakeSpotState:
 
     def __post_init__(self):
         if self.hand is None:
-            self.hand = self.world_tform_body() @ tform(camera_rot(0.0, np.radians(15)) @ OPTICAL_R_CAMERA,
+            # the hand 0.75 m ahead of the body, 0.3 m up, looking 15 deg down (hand axes: x forward, z up)
+            self.hand = self.world_tform_body() @ tform(quat_to_matrix(quat_from_yaw_pitch(0.0, np.radians(15))),
                                                         [0.75, 0.0, 0.3])
 
     def world_tform_body(self) -> np.ndarray:

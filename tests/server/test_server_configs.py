@@ -16,7 +16,8 @@ def test_the_expected_configs_exist():
 
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
 def test_config_loads(path):
-    cfg = load_agent_config(split_config(path.read_text(), path.stem)[0])  # without the robot's section
+    agent_yaml, _ = split_config(path.read_text(), path.stem)  # a robot config carries its client's section
+    cfg = load_agent_config(agent_yaml)
     sr = cfg.search_region
     assert sr.octree_size * sr.res >= max(sr.region_size) - 1e-9, "the octree cube covers the region"
     for o in cfg.objects:

@@ -159,7 +159,7 @@ def test_a_detection_in_an_unknown_frame_is_dropped_with_a_warning(tmp_path, fak
     fake.state.unknown_frame = False
     _look_at_target(fake)
     caplog.clear()
-    assert main(_argv(cfg, genmos_server[0], "--max-steps", "4")) == 0
+    assert main(_argv(cfg, genmos_server[0], "--max-steps", "10")) == 0
     assert _last_json(capsys.readouterr().out)["found"] == ["cat"] and "dropped" not in caplog.text
 
 

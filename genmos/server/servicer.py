@@ -37,6 +37,7 @@ from genmos.proto.v1 import (
     genmos_service_pb2_grpc,
     observation_pb2,
 )
+from genmos.record.recorder import NULL_RECORDER
 from genmos.server import convert as C
 from genmos.server.errors import DeadlinePassedError, ServerStoppingError
 from genmos.server.limits import ServerLimits
@@ -113,6 +114,9 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
 
     ``listen_poll_s`` bounds how long a ListenServer stream waits before it
     re-checks that its client is still there, so no worker thread is pinned.
+    ``recorder`` (``genmos.record``) is called after each successful region update,
+    observation and plan, under the agent's lock (a PlanAction runs inside its
+    ``planning()`` context); the default records nothing.
     """
 
     def __init__(
@@ -120,11 +124,13 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
         registry: AgentRegistry | None = None,
         listen_poll_s: float = 0.5,
         stopping: threading.Event | None = None,
+        recorder=None,
     ):
         self.registry = registry or AgentRegistry()
         self.limits: ServerLimits = self.registry.limits
         self.listen_poll_s = listen_poll_s
         self.stopping = stopping or threading.Event()
+        self.recorder = recorder or NULL_RECORDER
 
     # --- lifecycle -----------------------------------------------------------------
     def CreateAgent(self, request, context):
@@ -168,6 +174,7 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
                 _check_not_expired(context)
                 entry.agent.update_region(cloud)
                 created = False
+            self.recorder.region(entry, cloud, created)
             reply = agent_pb2.UpdateSearchRegionResponse(
                 state=_STATE_PB[entry.state], created=created, num_points=len(cloud)
             )
@@ -196,10 +203,13 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
 
     def DeleteAgent(self, request, context):
         self.registry.delete(request.robot_id)
+        self.recorder.close_agent(request.robot_id)
         return agent_pb2.DeleteAgentResponse()
 
     def Reset(self, request, context):
-        return agent_pb2.ResetResponse(num_deleted=self.registry.reset())
+        num_deleted = self.registry.reset()
+        self.recorder.close_agents()
+        return agent_pb2.ResetResponse(num_deleted=num_deleted)
 
     # --- observe / plan ----------------------------------------------------------------
     def ProcessObservation(self, request, context):
@@ -236,6 +246,7 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
             if result is not None:
                 entry.in_flight = None
             entry.settle()
+            self.recorder.observation(entry, pose, detections, found, planned)
             resp = observation_pb2.ProcessObservationResponse(
                 found=list(agent.found), done=bool(agent.done), num_visible=int(summary.num_visible)
             )
@@ -251,7 +262,7 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
 
     def PlanAction(self, request, context):
         entry = self.registry.get(request.robot_id)
-        with self._locked(entry, context):
+        with self._locked(entry, context), self.recorder.planning():  # the recorder's writer waits meanwhile
             agent = entry.require_can_plan()
             t0 = time.perf_counter()
             planned = agent.plan(
@@ -266,6 +277,7 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
             action_id = entry.new_action_id()
             entry.in_flight = InFlight(action_id=action_id, planned=planned)
             entry.settle()
+            self.recorder.plan(entry, planned, elapsed)
             stats = getattr(planned, "stats", {}) or {}
             return action_pb2.PlanActionResponse(
                 action=C.action_to_proto(action_id, planned),

@@ -98,7 +98,7 @@ class SpotRobot:
 
     def _note_hand_depth(self, depth) -> None:
         self._pose = camera_pose_from_image(depth, self.s.world_frame)
-        self._last_images["hand_depth"] = decode_depth(depth)
+        self._last_images["hand_depth"] = np.nan_to_num(decode_depth(depth), nan=0.0)  # 0 = no return
 
     # --- Robot protocol --------------------------------------------------------------------
     def camera_pose(self) -> Pose:
@@ -220,7 +220,7 @@ class SpotRobot:
                 raise RuntimeError(f"Spot refused the stop command: {type(e).__name__}: {e}") from None
 
     def camera_images(self) -> dict[str, np.ndarray]:
-        """The last hand color (RGB uint8, when captured raw) and depth (float32 m, NaN = no return)."""
+        """The last hand color (RGB uint8, when captured raw) and depth (float32 m, 0 = no return)."""
         return dict(self._last_images)
 
     # --- frames ----------------------------------------------------------------------------

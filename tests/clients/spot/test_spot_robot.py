@@ -49,6 +49,7 @@ def test_pose_cloud_moves_detections_find_and_stop(fake, spot_env):
         images = robot.camera_images()
         assert images["hand_color"].shape == (H, W, 3) and images["hand_color"].dtype == np.uint8
         assert images["hand_depth"].shape == (H, W) and images["hand_depth"].dtype == np.float32
+        assert np.all(np.isfinite(images["hand_depth"])) and images["hand_depth"].max() > 0.2
         # Find: open and close the gripper; the detected declared id is confirmed
         assert robot.signal_find(Find("a2", ("cat",))) == ["cat"] and fake.state.gripper == ["open", "close"]
         # an unreachable goal (2.6 m up) is declined without a command

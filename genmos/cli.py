@@ -25,6 +25,7 @@ _BENCHES = {
     "server": ("genmos.bench.server", "RPC latencies over loopback"),
     "fairness": ("genmos.bench.fairness", "one robot's latency while other robots load the server"),
     "thesis": ("genmos.bench.thesis", "the thesis simulation table"),
+    "suite": ("genmos.bench.suite", "every scene x every planner type, paired seeds, into docs/benchmarks.md"),
 }
 
 

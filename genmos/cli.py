@@ -1,4 +1,4 @@
-"""The ``genmos`` command line: ``serve | sim | demo | view | bench``.
+"""The ``genmos`` command line: ``serve | sim | demo | view | bench | config-docs``.
 
 Each subcommand lives in its own module and is imported only when used, so
 ``genmos bench octree`` does not pay for gRPC and ``genmos serve`` does not
@@ -17,6 +17,7 @@ _COMMANDS = {
     "sim": ("genmos.sim.cli", "run simulated search trials against a server"),
     "demo": ("genmos.sim.demo", "one simulated search end to end, with a picture"),
     "view": ("genmos.record.view", "open Rerun recordings of searches (or say how, without a display)"),
+    "config-docs": ("genmos.config_docs", "write docs/config.md (the agent config reference) from the schema"),
 }
 # ``genmos bench NAME``: NAME -> module with ``add_arguments(parser)`` and ``run(args) -> int``
 _BENCHES = {

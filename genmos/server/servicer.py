@@ -25,6 +25,7 @@ import numpy as np
 from genmos.config import load_agent_config, load_planner_config
 from genmos.errors import (
     ActionInFlightError,
+    InvalidConfigError,
     InvalidInputError,
     ResourceLimitError,
     UnknownAgentError,
@@ -72,6 +73,25 @@ def _search_agent_class():
     from genmos.planner.agent import SearchAgent  # heavy: imported on first use
 
     return SearchAgent
+
+
+def _diagnostics():
+    from genmos.planner import diagnostics  # imports the core package: on first use
+
+    return diagnostics
+
+
+def _warnings(robot_id: str, rpc: str, fn, *args) -> list[str]:
+    """``fn(*args)``'s warning strings, logged at INFO; a failure of the checks is logged and gives
+    none (a warning never fails a request the agent has accepted)."""
+    try:
+        warnings = fn(*args)
+    except Exception:
+        log.exception("%s %s: computing warnings failed", rpc, robot_id)
+        return []
+    for w in warnings:
+        log.info("%s %s warning: %s", rpc, robot_id, w)
+    return warnings
 
 
 def _check_object_ids(ids, known, name: str) -> list[str]:
@@ -161,22 +181,32 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
                 config = entry.config
                 if center is not None or config.search_region.center is None:
                     # the region center: region_center, else the camera position; validated like the config
-                    config = config.with_center(tuple((center if center is not None else pose[:3]).tolist()))
+                    try:
+                        config = config.with_center(tuple((center if center is not None else pose[:3]).tolist()))
+                    except InvalidConfigError as e:
+                        how = "region_center" if center is not None else "the camera position (center: null)"
+                        raise InvalidConfigError(f"with the region centred at {how}: {e}") from None
                 agent = _search_agent_class()(config, cloud, pose)
                 _check_not_expired(context)
                 self._alive(entry)
                 entry.agent, entry.config = agent, config
                 entry.settle()
                 created = True
+                inside = _diagnostics().points_inside(agent.region, cloud)
             else:
                 if center is not None:
                     raise InvalidInputError("region_center can only be set on the first UpdateSearchRegion")
                 _check_not_expired(context)
-                entry.agent.update_region(cloud)
+                agent = entry.agent
+                inside = agent.update_region(cloud)
                 created = False
+            warnings = _warnings(
+                entry.robot_id, "UpdateSearchRegion", _diagnostics().region_update_warnings, agent, cloud, inside, pose
+            )
             self.recorder.region(entry, cloud, created)
             reply = agent_pb2.UpdateSearchRegionResponse(
-                state=_STATE_PB[entry.state], created=created, num_points=len(cloud)
+                state=_STATE_PB[entry.state], created=created, num_points=len(cloud),
+                num_points_inside=inside, warnings=warnings,
             )
             if request_id:
                 entry.replays.store(request_id, fingerprint, reply)
@@ -236,19 +266,29 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
             if request_id and (reply := entry.replays.lookup(request_id, fingerprint)) is not None:
                 return reply
             agent = entry.require_agent()
-            planned = None
+            planned = aborted = None
             if result is not None:
                 flight = entry.require_in_flight(result.action_id)
                 if result.status == observation_pb2.ACTION_STATUS_FINISHED:
                     planned = flight.planned
+                else:
+                    aborted = flight.planned
             _check_not_expired(context)
+            unfound = [oid for oid in agent.object_ids if oid not in set(agent.found)]
+            warnings = _warnings(
+                entry.robot_id, "ProcessObservation", _diagnostics().observation_warnings, agent, pose, detections,
+                unfound,
+            )
             summary = agent.update(pose, detections, objects_found=found, action=planned)
+            if aborted is not None:
+                agent.mark_unreachable(aborted)
             if result is not None:
                 entry.in_flight = None
             entry.settle()
             self.recorder.observation(entry, pose, detections, found, planned)
             resp = observation_pb2.ProcessObservationResponse(
-                found=list(agent.found), done=bool(agent.done), num_visible=int(summary.num_visible)
+                found=list(agent.found), done=bool(agent.done), num_visible=int(summary.num_visible),
+                warnings=warnings,
             )
             for oid in agent.object_ids:
                 resp.objects.add(object_id=oid, num_labeled=int(summary.num_labeled.get(oid, 0)))
@@ -274,12 +314,14 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
                 # the client left (cancelled / deadline): nobody will execute or report this action
                 log.info("PlanAction for %s abandoned by its client after %.2f s", entry.robot_id, elapsed)
                 return action_pb2.PlanActionResponse()
+            warnings = _warnings(entry.robot_id, "PlanAction", _diagnostics().plan_warnings, agent)
             action_id = entry.new_action_id()
             entry.in_flight = InFlight(action_id=action_id, planned=planned)
             entry.settle()
             self.recorder.plan(entry, planned, elapsed)
             stats = getattr(planned, "stats", {}) or {}
             return action_pb2.PlanActionResponse(
+                warnings=warnings,
                 action=C.action_to_proto(action_id, planned),
                 stats=action_pb2.PlanStats(
                     num_sims=int(stats.get("num_sims", 0)),

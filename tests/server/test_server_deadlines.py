@@ -46,9 +46,9 @@ def test_expired_first_region_is_not_applied(server, client):
     srv, _ = server
     client.create_agent("late", BIG_YAML)
     fast = GenMOSClient(client.address, timeout=0.3, retries=0)
-    with srv.registry.get("late").lock:  # the build cannot start before the deadline: no timing race
-        with pytest.raises(CE.DeadlineExceededError):
-            fast.update_search_region("late", scene_cloud(), START)
+    # the build cannot start before the deadline: no timing race
+    with srv.registry.get("late").lock, pytest.raises(CE.DeadlineExceededError):
+        fast.update_search_region("late", scene_cloud(), START)
     fast.close()
     assert _wait(lambda: srv.gate.active_calls("late") == 0)  # the server finished the call ...
     with pytest.raises(CE.FailedPreconditionError, match="no search region"):  # ... and applied nothing

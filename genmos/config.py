@@ -173,21 +173,50 @@ class ViewGraphConfig(_Strict):
 
 
 class RewardConfig(_Strict):
-    """Rewards of the 3D-MOS POMDP."""
+    """Rewards of the 3D-MOS POMDP, in one unit: a second of robot motion costs ``cost_per_s``.
+
+    Move reward = -(step_cost + cost_per_s x (meters / motion.linear_speed + radians /
+    motion.angular_speed)); Find = r_find_correct per newly found object (r_find_wrong if
+    none) - step_cost.
+    """
 
     r_find_correct: float = Field(100.0, gt=0, description="reward per newly found object on Find")
     r_find_wrong: float = Field(-100.0, lt=0, description="reward of a Find that finds nothing")
-    step_cost: float = Field(1.0, ge=0, description="fixed cost of any action")
-    cost_per_m: float = Field(1.0, ge=0, description="Move cost per meter travelled")
-    cost_per_rad: float = Field(0.5, ge=0, description="Move cost per radian turned")
+    step_cost: float = Field(1.0, ge=0, description="fixed cost of any action (deciding and observing)")
+    cost_per_s: float = Field(1.0, ge=0, description="Move cost per second of motion (at the motion.* speeds)")
+
+
+class MotionConfig(_Strict):
+    """How fast the robot moves its camera; the planner prices Moves in seconds with these.
+
+    Set them to the robot's real (or the simulator's) speeds: translation in m/s, rotation in
+    rad/s of the angle between the two camera orientations (geodesic on SO(3)).
+    """
+
+    linear_speed: float = Field(1.0, gt=0, le=100, description="camera translation speed, m/s")
+    angular_speed: float = Field(0.87, gt=0, le=100, description="camera rotation speed, rad/s")
 
 
 class PlannerConfig(_Strict):
-    """Planner type and hyper-parameters (CreatePlanner may override them)."""
+    """Planner type and hyper-parameters (CreatePlanner may override them).
 
-    type: Literal["pouct", "greedy", "random"] = Field("pouct", description="planner name in the registry")
-    planning_time: float = Field(0.5, gt=0, le=600, description="time budget per PlanAction, s")
-    num_sims: int = Field(0, ge=0, description="simulations per PlanAction; > 0 overrides planning_time")
+    Budget (``pouct``, ``mr-pouct``): at most ``num_sims`` simulations when > 0 (deterministic
+    under the seed), else at most ``planning_time`` s. With ``stop_stable`` > 0 the search
+    stops early at a checkpoint (every ``check_sims`` simulations, after ``min_sims``) once
+    the root action of highest value is also the most visited one and has been the same for
+    ``stop_stable`` checkpoints in a row: clear steps cost little, balanced ones use the budget.
+    """
+
+    type: Literal["pouct", "greedy", "random", "mr-pouct"] = Field(
+        "pouct", description="planner name in the registry"
+    )
+    planning_time: float = Field(1.0, gt=0, le=600, description="maximum time per PlanAction, s")
+    num_sims: int = Field(0, ge=0, description="maximum simulations per PlanAction; > 0 overrides planning_time")
+    min_sims: int = Field(128, ge=1, description="simulations always run before an early stop")
+    check_sims: int = Field(64, ge=1, le=100000, description="simulations between early-stop checkpoints")
+    stop_stable: int = Field(
+        3, ge=0, le=1000, description="checkpoints agreeing on the best action needed to stop; 0 = full budget"
+    )
     max_depth: int = Field(10, ge=1, le=200, description="POUCT search depth")
     discount: float = Field(0.95, gt=0, le=1, description="discount factor")
     exploration_const: float = Field(100.0, ge=0, description="UCB1 exploration constant")
@@ -195,6 +224,20 @@ class PlannerConfig(_Strict):
     find_facing_tol_deg: float | None = Field(
         None, gt=0, le=180, description="Find also requires the target within this angle of the view axis"
     )
+    move_to: Literal["all", "neighbors"] = Field(
+        "all", description="POUCT Move targets: every graph node, or only the node's graph neighbours"
+    )
+    look_directions: int = Field(3, ge=1, le=16, description="belief-chosen look directions per view position")
+    mr_levels: tuple[int, ...] = Field(
+        (0, 1, 2), min_length=1, max_length=8, description="octree levels of MR-POUCT's abstract problems"
+    )
+
+    @field_validator("mr_levels")
+    @classmethod
+    def _levels(cls, v: tuple[int, ...]) -> tuple[int, ...]:
+        if any(not (0 <= x <= 7) for x in v) or len(set(v)) != len(v):
+            raise ValueError(f"mr_levels must be distinct octree levels in 0..7, got {list(v)}")
+        return tuple(sorted(v))
 
 
 class AgentConfig(_Strict):
@@ -207,6 +250,7 @@ class AgentConfig(_Strict):
     )
     view_graph: ViewGraphConfig = Field(default_factory=ViewGraphConfig)
     reward: RewardConfig = Field(default_factory=RewardConfig)
+    motion: MotionConfig = Field(default_factory=MotionConfig)
     planner: PlannerConfig = Field(default_factory=PlannerConfig)
     seed: int = Field(0, ge=0, description="seed of the agent's numpy Generator")
 

@@ -41,6 +41,7 @@ _PLANNER_TYPES = {
     "pouct": agent_pb2.PLANNER_TYPE_POUCT,
     "greedy": agent_pb2.PLANNER_TYPE_GREEDY,
     "random": agent_pb2.PLANNER_TYPE_RANDOM,
+    "mr-pouct": agent_pb2.PLANNER_TYPE_MR_POUCT,
 }
 _PLANNER_NAMES = {v: k for k, v in _PLANNER_TYPES.items()}
 _ROLLOUTS = {"heuristic": agent_pb2.ROLLOUT_POLICY_HEURISTIC, "random": agent_pb2.ROLLOUT_POLICY_RANDOM}
@@ -276,7 +277,7 @@ class GenMOSClient:
         )
 
     def create_planner(self, robot_id: str, type: str | None = None, timeout: float | None = None, **params) -> str:
-        """CreatePlanner: ``type`` ("pouct" | "greedy" | "random", None = the config's) and overrides of
+        """CreatePlanner: ``type`` ("pouct" | "mr-pouct" | "greedy" | "random", None = the config's) and overrides of
         the config's planner keys (planning_time s, num_sims, max_depth, discount, exploration_const,
         rollout_policy, find_facing_tol_deg). Returns the planner type in use."""
         unknown = sorted(set(params) - set(_PLANNER_PARAMS))

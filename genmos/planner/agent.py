@@ -7,13 +7,18 @@ and the planner. It updates the beliefs (the planner only reads them). Every
 public method validates its input before it changes anything and raises the
 typed errors of ``genmos.errors``.
 
-Executed Move orientation: of 50 candidate directions (toward the 24
-level-``score_level`` nodes holding the most belief visible from the node,
-plus the 26 axis/diagonal directions), the one whose frustum (the first
-unfound target's camera, level, cached node visibility for occlusion) holds
-the most belief of the unfound targets; when the node sees no belief mass,
-toward the highest-probability coarse node of any unfound target. The
-camera is kept level (no roll).
+Look directions (before planning): for every graph node, up to
+``planner.look_directions`` views chosen greedily (over the visible belief
+summed in blocks of about far / 5, each at the centre of its visible cells)
+from 50 candidates (toward
+the 24 level-``score_level`` nodes holding the most belief visible from the
+node, plus the 26 axis/diagonal directions), each the one whose frustum (the
+first unfound target's camera, level, cached node visibility for occlusion)
+holds the most belief of the unfound targets not already covered by the
+node's earlier views; when the node sees no belief mass, one view toward the
+highest-probability coarse node of any unfound target. The camera is kept
+level (no roll). They are the model's ``views`` (``SearchProblem.set_views``),
+and an executed ``Move(n, k)`` turns the camera to exactly ``views[n][k]``.
 
 View graph resampling (before planning): when the robot is not at a node
 (within max(res, sep / 2)),
@@ -45,7 +50,7 @@ from genmos.errors import (
     SearchFinishedError,
     UnknownObjectError,
 )
-from genmos.octree._checks import check_cloud, check_pose7, quat_to_matrix
+from genmos.octree._checks import check_cloud, check_pose7
 from genmos.octree.camera import FrustumCamera
 from genmos.octree.observation import Detection, apply_observation, build_observations
 from genmos.octree.occupancy import OccupancyOctree
@@ -276,8 +281,8 @@ class SearchAgent:
         return tuple(np.round(position_world, 5).tolist())
 
     def _visibility(self, position_world: np.ndarray) -> bytearray:
-        """Cells visible from ``position_world`` (cached per position and occupancy version),
-        plus the cells detections have proven visible from there."""
+        """Cells visible from ``position_world`` within the cameras' range (cached per position and
+        occupancy version), plus the cells detections have proven visible from there."""
         if self.occupancy.version != self._vis_version:
             self._vis_cache.clear()
             self._vis_version = self.occupancy.version
@@ -285,8 +290,9 @@ class SearchAgent:
         v = self._vis_cache.get(key)
         if v is None:
             far = max(c.far for c in self.cameras.values())
+            near = min(c.near for c in self.cameras.values())
             v = self._vis_cache[key] = node_visibility(
-                self.region, self.occupancy, position_world, far, occlusion=self._plan_occlusion()
+                self.region, self.occupancy, position_world, far, occlusion=self._plan_occlusion(), near_m=near
             )
             if key in self._proven:
                 np.frombuffer(v, dtype=np.uint8)[self._proven[key]] = 1
@@ -309,6 +315,7 @@ class SearchAgent:
             arr[flat_cells] = 1
             if self.problem is not None:  # derived caches of the planning model
                 self.problem.__dict__.pop("_node_keys", None)
+                self.problem.__dict__.pop("_node_geom", None)
                 self.problem.__dict__.pop("_union_keys", None)
 
     def prepare_planning(self) -> None:
@@ -335,7 +342,7 @@ class SearchAgent:
         if self.problem is not None and self._problem_version != self.occupancy.version:
             self.problem = None
         if self.problem is None:
-            tol_deg = None if self._planner_config is None else self._planner_config.find_facing_tol_deg
+            pc = self._planner_config or PlannerConfig()
             import random as _random
 
             self._problem_version = self.occupancy.version
@@ -348,7 +355,9 @@ class SearchAgent:
                 self.reward,
                 self.region.res,
                 _random.Random(0),
-                find_facing_tol_deg=tol_deg,
+                find_facing_tol_deg=pc.find_facing_tol_deg,
+                motion=self.config.motion,
+                move_to=pc.move_to,
             )
             if self.planner is not None:
                 self.planner.reset()
@@ -356,14 +365,35 @@ class SearchAgent:
                 self._covered_at_sampling = self._visible_mass()
 
     def _node_keys(self, node: int) -> np.ndarray:
-        """(V, 3) ground keys visible from graph ``node`` (cached per SearchProblem)."""
+        """(V,) flat ground cells visible from graph ``node`` (cached per SearchProblem)."""
         cache = self.problem.__dict__.setdefault("_node_keys", {})
         k = cache.get(node)
         if k is None:
-            S = self.region.octree_size
-            idx = np.flatnonzero(np.frombuffer(self.problem.visibility[node], dtype=np.uint8))
-            k = cache[node] = np.stack(np.unravel_index(idx, (S, S, S)), axis=1)
+            k = cache[node] = np.flatnonzero(np.frombuffer(self.problem.visibility[node], dtype=np.uint8))
         return k
+
+    def _node_blocks(self, node: int, cam: CameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The cells visible from ``node`` grouped in blocks of about far / 5 (a power of two):
+        (flat cells (V,), block of each (V,), block centres of the visible cells relative to the
+        node (B, 3), block keys in ground cells (B, 3)); cached per SearchProblem."""
+        cache = self.problem.__dict__.setdefault("_node_geom", {})
+        key = (node, cam.far)
+        g = cache.get(key)
+        if g is None:
+            flat = self._node_keys(node)
+            b = self.region.max_level
+            shift = int(min(b, max(1, math.floor(math.log2(max(cam.far / 5.0, 2.0))))))
+            keys = np.stack([flat >> (2 * b), (flat >> b) & ((1 << b) - 1), flat & ((1 << b) - 1)], axis=1)
+            bk = keys >> shift
+            s1 = self.region.octree_size >> shift
+            blk = (bk[:, 0] * s1 + bk[:, 1]) * s1 + bk[:, 2]
+            uniq, inv, counts = np.unique(blk, return_inverse=True, return_counts=True)
+            rel_c = keys + 0.5 - self.graph.positions_grid[node]
+            rel = np.stack([np.bincount(inv, weights=rel_c[:, d], minlength=uniq.size) for d in range(3)], axis=1)
+            rel /= np.maximum(counts, 1)[:, None]
+            bkeys = np.stack(np.unravel_index(uniq, (s1, s1, s1)), axis=1) << shift
+            g = cache[key] = (flat, inv, rel, bkeys)
+        return g
 
     def _visible_mass(self) -> float:
         """Fraction of the unfound targets' belief in cells some graph node sees (``view_graph.visible_mass``)."""
@@ -387,6 +417,10 @@ class SearchAgent:
         if self.done:
             raise SearchFinishedError("every target is already found: nothing left to plan")
         self.prepare_planning()
+        self._views_for = set()
+        if getattr(self.planner, "uses_views", False):
+            self.set_look_views(range(self.problem.num_nodes))
+        self.problem.root_detected = self.last_detected & ~self.found_mask
         action = self.planner.plan(self, cancel)
         stats = dict(self.planner.last_stats)
         if action.is_find:
@@ -394,54 +428,63 @@ class SearchAgent:
             return PlannedFind(ids, locs, stats, action)
         return self._move(action, stats)
 
-    def _move(self, action: MosAction, stats: dict) -> PlannedMove:
-        n = action.node
-        pos = self.graph.positions_world[n]
-        target = self._look_target(n)
-        pose = look_pose(pos, target)
-        r = self.reward
-        dist = float(np.linalg.norm(pos - self._pose[:3]))
-        f_old = quat_to_matrix(self._pose[3:])[:, 0]
-        f_new = quat_to_matrix(pose[3:])[:, 0]
-        ang = math.acos(max(-1.0, min(1.0, float(f_old @ f_new))))
-        cost = r.step_cost + r.cost_per_m * dist + r.cost_per_rad * ang
-        return PlannedMove(int(n), pose, float(cost), stats, action)
+    def set_look_views(self, nodes: Iterable[int]) -> None:
+        """Choose the look directions of graph ``nodes`` from the current belief (module doc) and
+        install them in the SearchProblem (after ``prepare_planning``)."""
+        p = self.problem
+        k = (self._planner_config or PlannerConfig()).look_directions
+        views, masses = list(p.views), list(p.masses)
+        grids = {j: self.beliefs[oid].prob_grid(0).ravel() for j, oid in enumerate(self._ids) if oid not in self._found}
+        for n in nodes:
+            views[n], masses[n] = self._look_views(int(n), k, grids)
+            self._views_for.add(int(n))
+        p.set_views(views, masses)
 
-    def _look_target(self, node: int) -> np.ndarray:
-        """World point the camera at ``node`` looks at (see the module doc)."""
-        S = self.region.octree_size
+    def _move(self, action: MosAction, stats: dict) -> PlannedMove:
+        n, k = action.node, action.look
+        if n not in getattr(self, "_views_for", ()):
+            self.set_look_views([n])
+        view = self.problem.views[n][k]
+        pos = self.graph.positions_world[n]
+        quat = Rotation.from_matrix(self.region.R @ view.matrix()).as_quat()
+        pose = np.concatenate([pos, quat])
+        dist = float(np.linalg.norm(pos - self._pose[:3]))
+        m, r = self.config.motion, self.reward
+        t = dist / m.linear_speed + self.robot_view.rotation_to(view) / m.angular_speed
+        return PlannedMove(int(n), pose, float(r.step_cost + r.cost_per_s * t), stats, action)
+
+    def _look_views(self, node: int, k: int, grids: dict) -> tuple[list[View], list[list[float]]]:
+        """(views, masses[view][object]) of ``node``: up to ``k`` look directions (module doc);
+        ``grids``: flat ground probabilities of the unfound objects by object index."""
         level = min(self.config.view_graph.score_level, self.region.max_level)
-        beliefs = self.planning_beliefs(unfound_only=True)
-        unfound = [oid for oid in self._ids if oid not in self._found]
-        keys = self._node_keys(node)
-        if keys.shape[0] and beliefs:
-            w = np.zeros(keys.shape[0])
-            for b in beliefs:
-                w += b.prob(keys)
-            keys, w = keys[w > 0], w[w > 0]
-            if keys.shape[0]:
-                # aggregate to 2x2x2 blocks (mass-weighted centres): 8x fewer frustum tests
-                bk = keys >> 1
-                s1 = S >> 1
-                uniq, inv = np.unique((bk[:, 0] * s1 + bk[:, 1]) * s1 + bk[:, 2], return_inverse=True)
-                mass = np.bincount(inv, weights=w)
-                rel_c = keys + 0.5 - self.graph.positions_grid[node]
-                rel = np.stack([np.bincount(inv, weights=w * rel_c[:, d]) for d in range(3)], axis=1) / mass[:, None]
-                keys = np.stack(np.unravel_index(uniq, (s1, s1, s1)), axis=1) * 2
-                w = mass
-                dirs = self._look_candidates(keys, w, rel, level)
-                cam = self._cam_models[self._index[unfound[0]]]
-                best = self._best_direction(rel, w, dirs, cam)
-                if best is not None:
-                    return self.region.grid_coords_to_world((self.graph.positions_grid[node] + best)[None])[0]
+        unfound = [j for j, oid in enumerate(self._ids) if oid not in self._found]
+        J = len(self._ids)
+        origin = self.graph.positions_grid[node]
+        if unfound:
+            cam = self._cam_models[unfound[0]]
+            flat, inv, rel, bkeys = self._node_blocks(node, cam)
+        if unfound and flat.size:
+            Wb = np.zeros((J, rel.shape[0]))
+            for j in unfound:
+                Wb[j] = np.bincount(inv, weights=grids[j][flat], minlength=rel.shape[0])
+            mass = Wb.sum(axis=0)
+            nz = mass > 0
+            if nz.any():
+                Wb, mass, rel, bkeys = Wb[:, nz], mass[nz], rel[nz], bkeys[nz]
+                dirs = self._look_candidates(bkeys, mass, rel, level)
+                picked = self._greedy_directions(rel, mass, dirs, cam, k)
+                if picked:
+                    views = [View.toward(*map(float, d)) for d, _ in picked]
+                    return views, [(Wb @ inside).tolist() for _, inside in picked]
         best_k, best_p = None, -1.0
-        for b in beliefs:
-            k, p = b.top_k(1, level=level)
-            if len(p) and p[0] > best_p:
-                best_k, best_p = k, float(p[0])
+        for j in unfound:
+            kk, pp = self.beliefs[self._ids[j]].top_k(1, level=level)
+            if len(pp) and pp[0] > best_p:
+                best_k, best_p = kk, float(pp[0])
         if best_k is None:
-            return self.graph.positions_world[node] + quat_to_matrix(self._pose[3:])[:, 0]
-        return self.region.grid_to_world(best_k, level=level)[0]
+            return [self.robot_view], [[0.0] * J]
+        d = (best_k[0] + 0.5) * float(1 << level) - origin
+        return [View.toward(*map(float, d))], [[0.0] * J]
 
     @staticmethod
     def _look_candidates(keys: np.ndarray, w: np.ndarray, rel: np.ndarray, level: int) -> np.ndarray:
@@ -459,26 +502,32 @@ class SearchAgent:
         return np.vstack([centre[top], g])
 
     @staticmethod
-    def _best_direction(rel: np.ndarray, w: np.ndarray, dirs: np.ndarray, cam: CameraModel) -> np.ndarray | None:
-        """The direction of ``dirs`` whose frustum (level camera, ``cam`` in cells) holds the most mass ``w``."""
+    def _greedy_directions(rel: np.ndarray, w: np.ndarray, dirs: np.ndarray, cam: CameraModel,
+                           k: int) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Up to ``k`` (unit direction, inside (B,) bool) of ``dirs``, greedily: each the one whose
+        frustum (level camera, ``cam`` in cells) holds the most of the mass ``w`` not yet covered."""
         n = np.linalg.norm(dirs, axis=1)
-        dirs = dirs[n > 1e-9] / n[n > 1e-9, None]
-        if dirs.shape[0] == 0:
-            return None
-        f = dirs
+        f = dirs[n > 1e-9] / n[n > 1e-9, None]
+        if f.shape[0] == 0:
+            return []
         h = np.linalg.norm(f[:, :2], axis=1)
         left = np.where(h[:, None] > 1e-9, np.stack([-f[:, 1], f[:, 0], np.zeros_like(h)], axis=1)
                         / np.maximum(h, 1e-9)[:, None], np.array([0.0, 1.0, 0.0]))
         up = np.cross(f, left)
-        x = rel @ f.T  # (V, D)
+        x = rel @ f.T  # (B, D)
         y = rel @ left.T
         z = rel @ up.T
         inside = (x >= cam.near) & (x <= cam.far) & (np.abs(y) <= x * cam.tan_h) & (np.abs(z) <= x * cam.tan_v)
-        score = w @ inside
-        best = int(np.argmax(score))
-        if score[best] <= 0:
-            return None
-        return f[best] * max(cam.near + 1.0, min(cam.far, float(np.linalg.norm(rel, axis=1).mean())))
+        rem = w.astype(float).copy()
+        out = []
+        for _ in range(k):
+            score = rem @ inside
+            best = int(np.argmax(score))
+            if score[best] <= 0:
+                break
+            out.append((f[best], inside[:, best]))
+            rem[inside[:, best]] = 0.0
+        return out
 
     def _find_targets(self) -> tuple[list[str], dict[str, np.ndarray]]:
         masses = {}

@@ -1,15 +1,17 @@
-"""Planners behind one interface, selected by name: ``pouct``, ``greedy``, ``random``.
+"""Planners behind one interface, selected by name: ``pouct``, ``mr-pouct``, ``greedy``, ``random``.
 
 A planner reads an agent (``SearchAgent`` or anything with the same planning
 attributes: ``problem``, ``planning_beliefs()``, ``robot_node``, ``robot_view``,
 ``found_mask``, ``last_detected``, ``done``) and never changes its beliefs:
 
 - ``plan(agent, cancel=None) -> MosAction``; afterwards ``last_stats`` is
-  ``{"num_sims", "planning_time_s", "max_depth"}``. Raises SearchFinishedError
-  when every target is found.
+  ``{"num_sims", "planning_time_s", "max_depth", "stopped_early"}``. Raises
+  SearchFinishedError when every target is found.
 - ``update(agent, action, observation)``: the executed action and the
-  ``MosObservation`` received (POUCT prunes its tree to that branch).
-- ``reset()``: forget any search tree (new graph, or the belief changed a lot).
+  ``MosObservation`` received.
+- ``reset()``: forget any search state.
+- ``uses_views``: True when the planner needs every node's look directions
+  before ``plan`` (the agent then calls ``set_look_views`` for all nodes).
 
 One planner per agent; planners are not thread-safe.
 """
@@ -38,9 +40,6 @@ from genmos.planner.pomdp import (
     SearchProblem,
 )
 
-_CHUNK_S = 0.05  # POUCT runs in chunks of at most this long so the cancel callback is polled
-_CHUNK_SIMS = 256
-
 
 def _check_not_done(agent) -> None:
     if agent.done:
@@ -61,115 +60,144 @@ def tree_depth(root) -> int:
     return best
 
 
-class POUCTPlanner:
-    """pomdp-py POUCT over Move(node) / Find with the 3D-MOS models of ``genmos.planner.pomdp``.
+def root_values(tree) -> dict:
+    """{action: (visits, value)} of a pomdp-py tree's root."""
+    return {a: (q.num_visits, q.value) for a, q in tree.children.items()}
 
-    Budget: ``num_sims`` > 0 simulations, else ``planning_time`` seconds
-    (checked between simulations); ``cancel()`` is polled every 50 ms / 256
-    simulations. The tree is kept between steps (pruned to the executed
-    action and received observation) while the agent's SearchProblem (view
-    graph) stays the same.
+
+def best_root_action(tree):
+    """(action, value): the visited root action of highest value (ties: the first), or (None, -inf)."""
+    best, best_v = None, -math.inf
+    for a, q in tree.children.items():
+        if q.num_visits > 0 and q.value > best_v:
+            best, best_v = a, q.value
+    return best, best_v
+
+
+class _Search:
+    """One POUCT search (a pomdp-py agent over one SearchProblem) with the early-stop bookkeeping."""
+
+    def __init__(self, pomdp_agent: pomdp_py.Agent, policy: MosPolicyModel, budget: int):
+        self.agent = pomdp_agent
+        self.policy = policy
+        self.budget = budget  # max simulations (num_sims mode) or 0
+        self.sims = 0
+        self.stable = 0
+        self.last = None
+        self.done = False
+
+    def checkpoint(self, config: PlannerConfig) -> None:
+        """After a chunk: count agreeing checkpoints and decide whether this search stops."""
+        tree = self.agent.tree
+        best, _ = best_root_action(tree)
+        most = max(tree.children.items(), key=lambda kv: kv[1].num_visits)[0] if tree.children else None
+        if best is not None and best == most:
+            self.stable = self.stable + 1 if best == self.last else 1
+            self.last = best
+        else:
+            self.stable, self.last = 0, None
+        if self.budget and self.sims >= self.budget or config.stop_stable and self.sims >= config.min_sims and self.stable >= config.stop_stable:
+            self.done = True
+
+
+class POUCTPlanner:
+    """pomdp-py POUCT over Move(node, look) / Find with the 3D-MOS models of ``genmos.planner.pomdp``.
+
+    Budget (``PlannerConfig``): at most ``num_sims`` simulations (> 0) else at most
+    ``planning_time`` seconds, run in chunks of ``check_sims``; after each chunk the
+    early-stop rule is checked (the best root action by value is the most visited and
+    has stayed the same for ``stop_stable`` checkpoints, after ``min_sims``) and
+    ``cancel()`` is polled. A fresh tree is built at every plan: the look directions
+    (and with them the model) change with the belief after every observation.
     """
 
     name = "pouct"
+    uses_views = True
 
     def __init__(self, config: PlannerConfig, rng: np.random.Generator):
         self.config = config
         self._np_rng = np.random.default_rng(rng.integers(2**63))
         self._rnd = random.Random(int(rng.integers(2**63)))
-        self._problem: SearchProblem | None = None
-        self._pomdp_agent: pomdp_py.Agent | None = None
-        self._policy: MosPolicyModel | None = None
-        self.last_stats = {"num_sims": 0, "planning_time_s": 0.0, "max_depth": 0}
+        self._searches: list[_Search] = []
+        self.last_stats = {"num_sims": 0, "planning_time_s": 0.0, "max_depth": 0, "stopped_early": False}
 
     def reset(self) -> None:
-        self._pomdp_agent = None
+        self._searches = []
 
-    def _ensure(self, agent) -> pomdp_py.Agent:
-        problem = agent.problem
-        if problem is not self._problem or self._pomdp_agent is None:
-            self._problem = problem
-            self._policy = MosPolicyModel(problem, self.config.rollout_policy)
-            belief = self._belief(agent)
-            self._pomdp_agent = pomdp_py.Agent(
-                belief,
-                self._policy,
-                MosTransitionModel(problem),
-                MosObservationModel(problem),
-                MosRewardModel(problem),
-            )
-        else:
-            self._pomdp_agent.set_belief(self._belief(agent))
+    def _new_search(self, agent, problem: SearchProblem, beliefs, budget: int) -> _Search:
         problem.rng = self._rnd
-        return self._pomdp_agent
+        policy = MosPolicyModel(problem, self.config.rollout_policy)
+        belief = BeliefSampler(problem, beliefs, agent.robot_node, agent.robot_view, agent.found_mask, self._np_rng)
+        pa = pomdp_py.Agent(belief, policy, MosTransitionModel(problem), MosObservationModel(problem),
+                            MosRewardModel(problem))
+        return _Search(pa, policy, budget)
 
-    def _belief(self, agent) -> BeliefSampler:
-        return BeliefSampler(
-            agent.problem, agent.planning_beliefs(), agent.robot_node, agent.robot_view, agent.found_mask,
-            self._np_rng,
-        )
+    def _problems(self, agent) -> list[tuple[SearchProblem, list]]:
+        """(problem, beliefs) per search: POUCT plans on the ground problem alone."""
+        return [(agent.problem, agent.planning_beliefs())]
 
-    def _pouct(self, num_sims: int, planning_time: float) -> pomdp_py.POUCT:
+    def _pouct(self, s: _Search, num_sims: int) -> pomdp_py.POUCT:
         c = self.config
         return pomdp_py.POUCT(
             max_depth=c.max_depth,
-            planning_time=planning_time,
+            planning_time=-1.0,
             num_sims=num_sims,
             discount_factor=c.discount,
             exploration_const=c.exploration_const,
             num_visits_init=0,
             value_init=0,
-            rollout_policy=self._policy,
+            rollout_policy=s.policy,
         )
 
     def plan(self, agent, cancel: Callable[[], bool] | None = None) -> MosAction:
         _check_not_done(agent)
-        pa = self._ensure(agent)
         c = self.config
+        probs = self._problems(agent)
+        L = len(probs)
+        budgets = [c.num_sims // L + (1 if i < c.num_sims % L else 0) for i in range(L)] if c.num_sims else [0] * L
+        self._searches = [self._new_search(agent, p, b, bud) for (p, b), bud in zip(probs, budgets)]
         start = time.perf_counter()
-        total = 0
         while True:
-            if c.num_sims > 0:
-                n = min(_CHUNK_SIMS, c.num_sims - total)
-                self._pouct(n, -1.0).plan(pa)
-                total += n
-                done = total >= c.num_sims
-            else:
-                left = c.planning_time - (time.perf_counter() - start)
-                pl = self._pouct(-1, max(1e-4, min(_CHUNK_S, left)))
-                pl.plan(pa)
-                total += pl.last_num_sims
-                done = time.perf_counter() - start >= c.planning_time
-            if done or (cancel is not None and cancel()):
+            live = [s for s in self._searches if not s.done]
+            if not live:
+                break
+            for s in live:
+                n = c.check_sims if not s.budget else min(c.check_sims, s.budget - s.sims)
+                if n > 0:
+                    self._pouct(s, n).plan(s.agent)
+                    s.sims += n
+                s.checkpoint(c)
+            if not c.num_sims and time.perf_counter() - start >= c.planning_time:
+                break
+            if cancel is not None and cancel():
                 break
         elapsed = time.perf_counter() - start
-        root = pa.tree
         best, best_v = None, -math.inf
-        for a, q in root.children.items():
-            if q.num_visits > 0 and q.value > best_v:
-                best, best_v = a, q.value
+        for s in self._searches:
+            a, v = best_root_action(s.agent.tree)
+            if a is not None and v > best_v:
+                best, best_v = a, v
         if best is None:
-            best = next(iter(root.children))
-        self.last_stats = {"num_sims": int(total), "planning_time_s": float(elapsed), "max_depth": tree_depth(root)}
+            best = next(iter(self._searches[0].agent.tree.children))
+        total = sum(s.sims for s in self._searches)
+        full = sum(budgets) if c.num_sims else None
+        self.last_stats = {
+            "num_sims": int(total),
+            "planning_time_s": float(elapsed),
+            "max_depth": max(tree_depth(s.agent.tree) for s in self._searches),
+            "stopped_early": bool(all(s.done for s in self._searches) and (full is None or total < full)),
+        }
         return best
 
     def action_values(self) -> dict[str, tuple[int, float]]:
-        """{action name: (visits, value)} at the root of the current tree (diagnostics)."""
-        if self._pomdp_agent is None or getattr(self._pomdp_agent, "tree", None) is None:
+        """{action name: (visits, value)} at the root of the (first) tree of the last plan (diagnostics)."""
+        if not self._searches or getattr(self._searches[0].agent, "tree", None) is None:
             return {}
-        return {a.name: (q.num_visits, q.value) for a, q in self._pomdp_agent.tree.children.items()}
+        return {a.name: v for a, v in root_values(self._searches[0].agent.tree).items()}
 
     def update(self, agent, action: MosAction, observation: MosObservation) -> None:
-        pa = self._pomdp_agent
-        if pa is None or agent.problem is not self._problem:
-            self.reset()
-            return
-        tree = getattr(pa, "tree", None)
-        if tree is None or tree[action] is None or observation not in tree[action]:
-            self.reset()
-            return
-        pa.update_history(action, observation)
-        self._pouct(1, -1.0).update(pa, action, observation)
+        """Nothing to keep: the next plan builds a fresh tree for the new belief and views."""
+        self._searches = []
 
 
 class _BaselinePlanner:
@@ -177,12 +205,13 @@ class _BaselinePlanner:
     observation (and the last action was not an unsuccessful Find); else ``_move(agent)``."""
 
     name = ""
+    uses_views = False
 
     def __init__(self, config: PlannerConfig, rng: np.random.Generator):
         self.config = config
         self._rnd = random.Random(int(rng.integers(2**63)))
         self._last_find_failed = False
-        self.last_stats = {"num_sims": 0, "planning_time_s": 0.0, "max_depth": 0}
+        self.last_stats = {"num_sims": 0, "planning_time_s": 0.0, "max_depth": 0, "stopped_early": False}
 
     def reset(self) -> None:
         self._last_find_failed = False
@@ -194,7 +223,8 @@ class _BaselinePlanner:
             action = FIND
         else:
             action = self._move(agent)
-        self.last_stats = {"num_sims": 0, "planning_time_s": time.perf_counter() - start, "max_depth": 1}
+        self.last_stats = {"num_sims": 0, "planning_time_s": time.perf_counter() - start, "max_depth": 1,
+                           "stopped_early": False}
         return action
 
     def _move(self, agent) -> MosAction:
@@ -208,16 +238,18 @@ class GreedyPlanner(_BaselinePlanner):
     """Find on detection (see ``_BaselinePlanner``); else move straight to the graph node nearest
     the highest-belief cell of the unfound targets (preferring nodes that see that cell); if the
     robot is already there, to the nearest other node that sees it, else the nearest other node.
-    (The thesis' Greedy: "the view position graph node closest to the highest belief location".)"""
+    (The thesis' Greedy: "the view position graph node closest to the highest belief location".)
+    Ties among equally probable cells (a uniform prior: every cell) are broken uniformly at
+    random with the planner's seeded generator (:func:`best_cell`)."""
 
     name = "greedy"
 
     def _move(self, agent) -> MosAction:
         p: SearchProblem = agent.problem
         node = agent.robot_node
-        cell = _best_cell(agent)
+        cell = best_cell(agent, self._rnd)
         if cell < 0 or p.num_nodes == 1:
-            return p.moves[node]
+            return p.move_action(node)
         c = p.cell_center(cell)
         d = [math.dist(c, q) for q in p.node_pos]
         seeing = [n for n in range(p.num_nodes) if p.visibility[n][cell]]
@@ -225,7 +257,7 @@ class GreedyPlanner(_BaselinePlanner):
         if goal == node:
             others = [n for n in range(p.num_nodes) if n != node]
             goal = min([n for n in others if p.visibility[n][cell]] or others, key=lambda n: (d[n], n))
-        return p.moves[goal]
+        return p.move_action(goal)
 
 
 class RandomPlanner(_BaselinePlanner):
@@ -238,22 +270,36 @@ class RandomPlanner(_BaselinePlanner):
         p: SearchProblem = agent.problem
         others = [n for n in range(p.num_nodes) if n != agent.robot_node]
         if not others:
-            return p.moves[agent.robot_node]
-        return p.moves[others[int(self._rnd.random() * len(others))]]
+            return p.move_action(agent.robot_node)
+        return p.move_action(others[int(self._rnd.random() * len(others))])
 
 
-def _best_cell(agent) -> int:
-    """Flat ground cell of highest probability over the unfound targets' beliefs (-1 if none)."""
-    best, best_p = -1, -1.0
-    for b in agent.planning_beliefs(unfound_only=True):
-        keys, probs = b.top_k(1, level=0)
-        if len(probs) and probs[0] > best_p:
-            best_p = float(probs[0])
-            best = int(agent.problem.flat(keys)[0])
-    return best
+_TIE_RTOL = 1e-9  # cells within this relative tolerance of the maximum probability are tied
 
 
-PLANNERS = {"pouct": POUCTPlanner, "greedy": GreedyPlanner, "random": RandomPlanner}
+def best_cell(agent, rnd: random.Random) -> int:
+    """Flat ground cell of highest probability over the unfound targets' beliefs (-1 if none);
+    among the cells tied at the maximum (within a relative 1e-9, over all unfound targets)
+    one drawn uniformly with ``rnd``."""
+    grids = [b.prob_grid(0).ravel() for b in agent.planning_beliefs(unfound_only=True)]
+    best_p = max((float(g.max()) for g in grids if g.size), default=0.0)
+    if best_p <= 0:
+        return -1
+    thr = best_p * (1 - _TIE_RTOL)
+    tied = np.zeros(grids[0].size, dtype=bool)
+    for g in grids:
+        tied |= g >= thr
+    cells = np.flatnonzero(tied)
+    return int(cells[int(rnd.random() * cells.size)])
+
+
+def _mr_pouct(config: PlannerConfig, rng: np.random.Generator):
+    from genmos.planner.multires import MRPOUCTPlanner
+
+    return MRPOUCTPlanner(config, rng)
+
+
+PLANNERS = {"pouct": POUCTPlanner, "mr-pouct": _mr_pouct, "greedy": GreedyPlanner, "random": RandomPlanner}
 
 
 def make_planner(config: PlannerConfig, rng: np.random.Generator):

@@ -4,25 +4,29 @@ Everything here runs millions of times per search, so it uses plain Python
 scalars: grid cells are flat integer indices ``(i << 2b) | (j << b) | k`` of
 the ground grid (``b = log2(octree_size)``), a camera view is nine floats,
 and the visibility from a graph node is a cached ``bytearray`` over the flat
-cells (1 = the cell centre is within range of the node and not occluded,
-computed once per graph with the octree camera's ray casting). No numpy on
-tiny vectors, no scipy.
+cells (1 = the cell centre is within the camera's range of the node and not
+occluded, computed once per graph with the octree camera's ray casting).
 
-Factored state (OO-POMDP, objects static): the robot (graph node, camera
-view, bitmask of found objects) and one ground cell per target.
+Factored state (OO-POMDP, objects static): the robot (graph node, look index,
+camera view, bitmask of found objects) and one ground cell per target.
 
-- ``Move(n)``: go to graph node ``n`` and look toward an unfound target: the
-  first unfound target (in object order) whose cell is visible from ``n``,
-  else the first unfound target.
+- ``Move(n, k)``: go to graph node ``n`` and look along ``views[n][k]``, the
+  k-th of the node's look directions that the agent chose from the belief
+  before planning (the thesis' Move followed by Look(theta), theta an action
+  parameter). The direction never depends on the hidden target cells, so the
+  executed Move turns the camera exactly as the model assumed.
 - ``Find``: declares found every unfound target whose cell is inside the
   current frustum and visible (optionally within ``find_facing_tol_deg`` of
   the view axis).
+- Rewards in time units: a Move costs ``step_cost + cost_per_s x (meters /
+  linear_speed + radians / angular_speed)``, the same seconds the robot spends.
 - Terminal: all targets found; terminal states are absorbing with reward 0
   and the null observation (pomdp-py's rollouts ignore terminals).
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 import random
 from collections.abc import Sequence
@@ -30,7 +34,7 @@ from collections.abc import Sequence
 import numpy as np
 import pomdp_py
 
-from genmos.config import RewardConfig
+from genmos.config import MotionConfig, RewardConfig
 
 
 def popcount(x: int) -> int:
@@ -70,6 +74,14 @@ class View:
         c = self.fx * other.fx + self.fy * other.fy + self.fz * other.fz
         return math.acos(max(-1.0, min(1.0, c)))
 
+    def rotation_to(self, other: View) -> float:
+        """Rotation angle (radians) taking this camera orientation to ``other``: the geodesic on
+        SO(3), ``acos((trace(R1^T R2) - 1) / 2)``, what a robot turning its camera pays."""
+        t = (self.fx * other.fx + self.fy * other.fy + self.fz * other.fz
+             + self.lx * other.lx + self.ly * other.ly + self.lz * other.lz
+             + self.ux * other.ux + self.uy * other.uy + self.uz * other.uz)
+        return math.acos(max(-1.0, min(1.0, 0.5 * (t - 1.0))))
+
     def matrix(self) -> np.ndarray:
         """3x3 rotation whose columns are (f, l, u): camera frame -> grid frame."""
         return np.array(
@@ -90,6 +102,15 @@ class CameraModel:
         self.p_detect = float(p_detect)
 
 
+def frustum_mask(rel: np.ndarray, view: View, cam: CameraModel) -> np.ndarray:
+    """bool (N,): which offsets ``rel`` (N, 3) from the camera (grid cells) lie in ``cam``'s frustum
+    along ``view`` (the vectorized form of :meth:`SearchProblem.in_view`, without occlusion)."""
+    R = view.matrix()
+    local = rel @ R  # columns: x along f, y along l, z along u
+    x, y, z = local[:, 0], local[:, 1], local[:, 2]
+    return (x >= cam.near) & (x <= cam.far) & (np.abs(y) <= x * cam.tan_h) & (np.abs(z) <= x * cam.tan_v)
+
+
 def detection_probability(alpha: float, beta: float, true_positive: float | None = None) -> float:
     """P(detect | object visible) for planning: the detector's true_positive if given, else alpha/(alpha+beta).
 
@@ -100,16 +121,18 @@ def detection_probability(alpha: float, beta: float, true_positive: float | None
 
 
 class MosState(pomdp_py.State):
-    """Joint state: robot ``node``, camera ``view``, ``found`` bitmask, ``objs`` flat cell per object."""
+    """Joint state: robot ``node``, ``look`` index (-1 = the robot's current, unplanned view),
+    camera ``view``, ``found`` bitmask, ``objs`` flat cell per object."""
 
-    __slots__ = ("_hash", "found", "node", "objs", "view")
+    __slots__ = ("_hash", "found", "look", "node", "objs", "view")
 
-    def __init__(self, node: int, view: View, found: int, objs: tuple):
+    def __init__(self, node: int, view: View, found: int, objs: tuple, look: int = -1):
         self.node = node
+        self.look = look
         self.view = view
         self.found = found
         self.objs = objs
-        self._hash = hash((node, found, objs))
+        self._hash = hash((node, look, found, objs))
 
     def __hash__(self) -> int:
         return self._hash
@@ -118,13 +141,14 @@ class MosState(pomdp_py.State):
         return (
             isinstance(other, MosState)
             and self.node == other.node
+            and self.look == other.look
             and self.found == other.found
             and self.objs == other.objs
             and self.view is other.view
         )
 
     def __repr__(self) -> str:
-        return f"MosState(node={self.node}, found={self.found:b}, objs={self.objs})"
+        return f"MosState(node={self.node}, look={self.look}, found={self.found:b}, objs={self.objs})"
 
 
 class MosAction(pomdp_py.Action):
@@ -149,14 +173,16 @@ class MosAction(pomdp_py.Action):
 
 
 class Move(MosAction):
-    """Move to view-graph node ``node`` and look toward an unfound target."""
+    """Move to view-graph node ``node`` and look along its ``look``-th direction (``move-N`` for
+    look 0, ``move-N-lookK`` otherwise)."""
 
-    __slots__ = ("node",)
+    __slots__ = ("look", "node")
     is_find = False
 
-    def __init__(self, node: int):
-        super().__init__(f"move-{node}")
+    def __init__(self, node: int, look: int = 0):
+        super().__init__(f"move-{node}" if look == 0 else f"move-{node}-look{look}")
         self.node = node
+        self.look = look
 
 
 class Find(MosAction):
@@ -195,8 +221,17 @@ class SearchProblem:
 
     ``node_pos``: node positions in grid coordinates; ``neighbors[n]``: graph
     neighbours of node n; ``visibility[n]``: bytearray over flat ground cells;
-    ``cameras[j]``: CameraModel of object j; distances in meters.
+    ``cameras[j]``: CameraModel of object j; distances in meters; ``motion``:
+    the robot's speeds. ``move_to`` "all": Move to any node, "neighbors": to a
+    graph neighbour (plus the looks at the current node either way).
+
+    Look directions: ``set_views(views, masses)`` before planning, ``views[n]``
+    a list of Views at node n, ``masses[n][k][j]`` the belief mass of object j
+    that view (n, k) sees (the heuristic rollout's weights). Without it each
+    node has one view along grid +x.
     """
+
+    level = 0
 
     def __init__(
         self,
@@ -209,34 +244,56 @@ class SearchProblem:
         res: float,
         rng: random.Random,
         find_facing_tol_deg: float | None = None,
+        motion: MotionConfig | None = None,
+        move_to: str = "all",
     ):
         if octree_size & (octree_size - 1) or octree_size < 2:
             raise ValueError(f"octree_size must be a power of two, got {octree_size}")
+        if move_to not in ("all", "neighbors"):
+            raise ValueError(f"move_to must be 'all' or 'neighbors', got {move_to!r}")
         self.size = octree_size
         self.bits = octree_size.bit_length() - 1
         self.mask = octree_size - 1
         self.node_pos = [tuple(float(c) for c in p) for p in node_pos]
         self.num_nodes = len(self.node_pos)
+        self.neighbors = [sorted({int(m) for m in nb} - {n}) for n, nb in enumerate(neighbors)]
+        self.move_to = move_to
         self.visibility = list(visibility)
         self.cameras = list(cameras)
         self.num_objects = len(self.cameras)
         self.all_found = (1 << self.num_objects) - 1
         self.reward = reward
+        self.motion = motion or MotionConfig()
         self.res = float(res)
         self.rng = rng
         self.cos_tol = None if find_facing_tol_deg is None else math.cos(math.radians(find_facing_tol_deg))
         self.dist_m = [
             [math.dist(a, b) * self.res for b in self.node_pos] for a in self.node_pos
         ]
-        self.moves = [Move(n) for n in range(self.num_nodes)]
-        # legal actions per node: Find, look again from here, move to each neighbour
-        self.actions = [
-            [FIND, self.moves[n]] + [self.moves[m] for m in sorted(set(neighbors[n])) if m != n]
-            for n in range(self.num_nodes)
-        ]
-        self.all_actions = [FIND] + self.moves
+        self.root_detected = 0  # detections of the last real observation (rollouts with no history)
         self._obs = {}
         self._views = {}
+        plus_x = View.toward(1.0, 0.0, 0.0)
+        self.set_views([[plus_x] for _ in range(self.num_nodes)])
+
+    def set_views(self, views: Sequence[Sequence[View]], masses: Sequence | None = None) -> None:
+        """Install the look directions (see the class doc) and rebuild the action sets."""
+        if len(views) != self.num_nodes or any(len(v) < 1 for v in views):
+            raise ValueError("views needs at least one View per graph node")
+        self.views = [list(v) for v in views]
+        if masses is None:
+            masses = [[[0.0] * self.num_objects for _ in v] for v in views]
+        self.masses = [[list(map(float, m)) for m in node] for node in masses]
+        self.moves = [[Move(n, k) for k in range(len(self.views[n]))] for n in range(self.num_nodes)]
+        self.actions = []
+        for n in range(self.num_nodes):
+            targets = self.neighbors[n] if self.move_to == "neighbors" else [m for m in range(self.num_nodes) if m != n]
+            self.actions.append([FIND] + self.moves[n] + [self.moves[m][0] for m in targets])
+        self.all_actions = [FIND] + [a for node in self.moves for a in node]
+        self._rollout_cache = {}
+
+    def move_action(self, node: int, look: int = 0) -> Move:
+        return self.moves[node][look]
 
     # --- geometry -----------------------------------------------------------------
     def cell_center(self, cell: int) -> tuple[float, float, float]:
@@ -244,12 +301,12 @@ class SearchProblem:
         return ((cell >> (2 * b)) + 0.5, ((cell >> b) & m) + 0.5, (cell & m) + 0.5)
 
     def flat(self, keys: np.ndarray) -> np.ndarray:
-        """Flat cell indices of ground keys (N,3)."""
+        """Flat cell indices of keys (N,3) at this problem's level."""
         keys = np.asarray(keys, dtype=np.int64)
         return (keys[:, 0] << (2 * self.bits)) | (keys[:, 1] << self.bits) | keys[:, 2]
 
     def view_at(self, node: int, cell: int) -> View:
-        """The (cached) view from ``node`` toward the centre of ``cell``."""
+        """The (cached) view from ``node`` toward the centre of ground ``cell``."""
         key = (node, cell)
         v = self._views.get(key)
         if v is None:
@@ -292,19 +349,15 @@ class SearchProblem:
             return True
         return (dx * view.fx + dy * view.fy + dz * view.fz) / d >= self.cos_tol
 
-    def look_cell(self, node: int, found: int, objs: tuple) -> int:
-        """Cell that Move(node) looks at: first unfound object visible from node, else first unfound; -1 if none."""
-        vis = self.visibility[node]
-        first = -1
-        for j in range(self.num_objects):
-            if found >> j & 1:
-                continue
-            c = objs[j]
-            if vis[c]:
-                return c
-            if first < 0:
-                first = c
-        return first
+    def move_time_s(self, node: int, view: View, to_node: int, to_view: View) -> float:
+        """Seconds a Move takes: straight-line meters / linear_speed + rotation / angular_speed."""
+        m = self.motion
+        return self.dist_m[node][to_node] / m.linear_speed + view.rotation_to(to_view) / m.angular_speed
+
+    def move_cost(self, node: int, view: View, to_node: int, to_view: View) -> float:
+        """Cost (positive) of a Move: ``step_cost + cost_per_s x move_time_s``."""
+        r = self.reward
+        return r.step_cost + r.cost_per_s * self.move_time_s(node, view, to_node, to_view)
 
     def observation(self, detected: int) -> MosObservation:
         o = self._obs.get(detected)
@@ -320,12 +373,30 @@ class SearchProblem:
                 m |= 1 << j
         return m
 
+    def rollout_weights(self, node: int, found: int) -> tuple[list, list[float]]:
+        """(Move actions legal at ``node``, cumulative weights): the belief mass of the unfound
+        objects each Move's view sees at planning time, per second of its motion (+ a floor)."""
+        key = (node, found)
+        c = self._rollout_cache.get(key)
+        if c is None:
+            acts = self.actions[node][1:]
+            here = self.views[node][0]
+            w, acc = [], 0.0
+            for a in acts:
+                mass = sum(m for j, m in enumerate(self.masses[a.node][a.look]) if not found >> j & 1)
+                t = self.move_time_s(node, here, a.node, self.views[a.node][a.look])
+                acc += 1e-3 + mass / (1.0 + t)
+                w.append(acc)
+            c = self._rollout_cache[key] = (acts, w)
+        return c
+
 
 class MosTransitionModel(pomdp_py.TransitionModel):
     """Deterministic T(s' | s, a).
 
-    Move(n): robot at n, view toward ``look_cell``; Find: adds every unfound
-    object in view (and facing, if a tolerance is set); terminal s: s' = s.
+    Move(n, k): robot at n, look k, view ``views[n][k]`` (independent of the
+    target cells); Find: adds every unfound object in view (and facing, if a
+    tolerance is set); terminal s: s' = s.
     """
 
     def __init__(self, problem: SearchProblem):
@@ -345,11 +416,9 @@ class MosTransitionModel(pomdp_py.TransitionModel):
                     newly |= 1 << j
             if not newly:
                 return state
-            return MosState(state.node, state.view, state.found | newly, state.objs)
-        n = action.node
-        cell = p.look_cell(n, state.found, state.objs)
-        view = state.view if cell < 0 else p.view_at(n, cell)
-        return MosState(n, view, state.found, state.objs)
+            return MosState(state.node, state.view, state.found | newly, state.objs, state.look)
+        n, k = action.node, action.look
+        return MosState(n, p.views[n][k], state.found, state.objs, k)
 
     def probability(self, next_state, state, action) -> float:
         return 1.0 if next_state == self.sample(state, action) else 0.0
@@ -393,9 +462,9 @@ class MosObservationModel(pomdp_py.ObservationModel):
 
 
 class MosRewardModel(pomdp_py.RewardModel):
-    """R(s, a, s'): Find: r_find_correct per newly found object, r_find_wrong if none;
-    Move: -(cost_per_m x meters + cost_per_rad x radians turned); every action also
-    pays step_cost; 0 from a terminal s."""
+    """R(s, a, s'): Find: r_find_correct per newly found object, r_find_wrong if none,
+    minus step_cost; Move: -(step_cost + cost_per_s x seconds of motion (meters /
+    linear_speed + rotation / angular_speed)); 0 from a terminal s."""
 
     def __init__(self, problem: SearchProblem):
         self.p = problem
@@ -408,19 +477,18 @@ class MosRewardModel(pomdp_py.RewardModel):
         if action.is_find:
             newly = popcount(next_state.found & ~state.found)
             return (r.r_find_correct * newly if newly else r.r_find_wrong) - r.step_cost
-        return -(
-            r.step_cost
-            + r.cost_per_m * p.dist_m[state.node][action.node]
-            + r.cost_per_rad * state.view.angle_to(next_state.view)
-        )
+        return -p.move_cost(state.node, state.view, action.node, next_state.view)
 
 
 class MosPolicyModel(pomdp_py.RolloutPolicy):
-    """Legal actions: Find, Move(current node) and Move(neighbour); rollout per ``kind``.
+    """Legal actions: Find, the looks at the current node, Moves to the other nodes
+    (``move_to``); rollout per ``kind``, never reading the hidden target cells.
 
-    ``heuristic``: Find when an unfound target of the state is in view; else
-    Move to a legal node that sees an unfound target (random among them),
-    else a random legal Move. ``random``: uniform over legal actions.
+    ``heuristic``: Find when the last observation of the history (the real
+    last observation at the root) detected an unfound target; else a Move
+    drawn with probability proportional to the belief mass its view sees per
+    second of motion (``SearchProblem.rollout_weights``, computed from the
+    belief at planning time). ``random``: uniform over legal actions.
     """
 
     def __init__(self, problem: SearchProblem, kind: str = "heuristic"):
@@ -436,27 +504,22 @@ class MosPolicyModel(pomdp_py.RolloutPolicy):
 
     def rollout(self, state: MosState, history=None) -> MosAction:
         p = self.p
-        acts = p.actions[state.node]
         rnd = p.rng.random
         if self.kind == "random" or state.found == p.all_found:
+            acts = p.actions[state.node]
             return acts[int(rnd() * len(acts))]
-        if p.detected_in(state):
+        detected = history[-1][1].detected if history else p.root_detected
+        if detected & ~state.found:
             return FIND
-        good = []
-        for a in acts[1:]:
-            vis = p.visibility[a.node]
-            for j in range(p.num_objects):
-                if not (state.found >> j & 1) and vis[state.objs[j]]:
-                    good.append(a)
-                    break
-        if good:
-            return good[int(rnd() * len(good))]
-        return acts[1 + int(rnd() * (len(acts) - 1))]
+        acts, cum = p.rollout_weights(state.node, state.found)
+        i = bisect.bisect_right(cum, rnd() * cum[-1])
+        return acts[min(i, len(acts) - 1)]
 
 
 class BeliefSampler(pomdp_py.GenerativeDistribution):
     """Joint-state belief for the planner: the robot state is known, object cells are
-    independent draws from each unfound object's octree belief (found objects get -1).
+    independent draws from each unfound object's octree belief at the problem's level
+    (found objects get -1).
 
     ``random()`` hands out states from batches drawn with ``OctreeBelief.sample``
     (vectorized, ``batch`` states at a time), converted to Python tuples once per batch.
@@ -480,7 +543,7 @@ class BeliefSampler(pomdp_py.GenerativeDistribution):
             if self.found >> j & 1:
                 cols.append([-1] * n)
             else:
-                keys = b.sample(n, level=0, rng=self.np_rng)
+                keys = b.sample(n, level=self.p.level, rng=self.np_rng)
                 cols.append(self.p.flat(keys).tolist())
         self._buf = list(zip(*cols))
         self._buf.reverse()

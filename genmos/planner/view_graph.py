@@ -17,7 +17,8 @@ shortest edges that lift nodes to ``min_degree``; edges are abstract (the
 robot's own navigation finds the path). Deterministic for a given rng state.
 
 Also here: per-node visibility (:func:`node_visibility`), a bytearray over
-flat ground cells computed with the octree camera's ray casting.
+flat ground cells within the camera's range, computed with the octree camera's
+ray casting.
 """
 
 from __future__ import annotations
@@ -320,13 +321,16 @@ _LOOKS = Rotation.from_quat(
 )
 
 
-def node_visibility(region, occupancy, position_world, far_m: float, occlusion: bool = True) -> bytearray:
+def node_visibility(region, occupancy, position_world, far_m: float, occlusion: bool = True,
+                    near_m: float = 0.0) -> bytearray:
     """Cells visible from ``position_world`` in some direction: bytearray over flat ground cells.
 
-    Union of the visible keys (octree ``FrustumCamera.visible_keys``, 100 deg
-    fov, near 0, far ``far_m``) of six cameras along the grid-aligned world axes
-    rotated with the region, so every cell within range with an unoccluded line
-    of sight is marked.
+    A cell is marked when its centre is within the camera's range of the position
+    (``near_m`` <= distance <= ``far_m``: no view direction sees anything else) and some
+    look direction sees it unoccluded: the union of the visible keys (octree
+    ``FrustumCamera.visible_keys``, 100 deg fov, near 0, far ``far_m``) of six cameras
+    along the grid-aligned world axes rotated with the region, clipped to the range
+    (the six frusta alone reach about 2x ``far_m`` in their corners).
     """
     from genmos.octree.camera import FrustumCamera
 
@@ -334,10 +338,14 @@ def node_visibility(region, occupancy, position_world, far_m: float, occlusion: 
     cam = FrustumCamera(fov_deg=100.0, aspect=1.0, near=0.0, far=float(far_m))
     out = np.zeros(S * S * S, dtype=np.uint8)
     pos = np.asarray(position_world, dtype=float)
+    origin = region.world_to_grid_coords(pos[None])[0]
+    lo2, hi2 = (near_m / region.res) ** 2, (far_m / region.res) ** 2
     for q in (Rotation.from_quat(region.rotation) * _LOOKS).as_quat():
         pose = np.concatenate([pos, q])
         vis, _ = cam.visible_keys(region, occupancy, pose, occlusion=occlusion)
         if len(vis):
             vis = np.asarray(vis, dtype=np.int64)
+            d2 = ((vis + 0.5 - origin) ** 2).sum(axis=1)
+            vis = vis[(d2 >= lo2) & (d2 <= hi2)]
             out[(vis[:, 0] * S + vis[:, 1]) * S + vis[:, 2]] = 1
     return bytearray(out.tobytes())

@@ -149,6 +149,7 @@ PLANNER_TYPE_NAMES = {
     agent_pb2.PLANNER_TYPE_POUCT: "pouct",
     agent_pb2.PLANNER_TYPE_GREEDY: "greedy",
     agent_pb2.PLANNER_TYPE_RANDOM: "random",
+    agent_pb2.PLANNER_TYPE_MR_POUCT: "mr-pouct",
 }
 PLANNER_TYPE_OF_NAME = {v: k for k, v in PLANNER_TYPE_NAMES.items()}
 ROLLOUT_NAMES = {agent_pb2.ROLLOUT_POLICY_HEURISTIC: "heuristic", agent_pb2.ROLLOUT_POLICY_RANDOM: "random"}
@@ -159,7 +160,7 @@ def planner_overrides_from_proto(r: agent_pb2.CreatePlannerRequest) -> dict:
     out: dict = {}
     if r.HasField("type"):
         if r.type not in PLANNER_TYPE_NAMES:
-            raise InvalidInputError(f"type {agent_pb2.PlannerType.Name(r.type) if r.type in agent_pb2.PlannerType.values() else r.type} is not a planner; use PLANNER_TYPE_POUCT, _GREEDY or _RANDOM")
+            raise InvalidInputError(f"type {agent_pb2.PlannerType.Name(r.type) if r.type in agent_pb2.PlannerType.values() else r.type} is not a planner; use PLANNER_TYPE_POUCT, _MR_POUCT, _GREEDY or _RANDOM")
         out["type"] = PLANNER_TYPE_NAMES[r.type]
     if r.HasField("planning_time"):
         s = r.planning_time.ToNanoseconds() / 1e9

@@ -9,10 +9,13 @@ from genmos.config import PlannerConfig
 from genmos.errors import SearchFinishedError
 from genmos.planner.agent import PlannedFind, PlannedMove
 
+SEARCH_PLANNERS = ("pouct", "mr-pouct")  # tree search: a simulation budget, look directions
+
 
 def _legal(agent, planned, any_node: bool = False) -> None:
-    """POUCT moves to the current node or a graph neighbour; the baselines (``any_node``) move
-    to any graph node, as the thesis' Greedy and Random do."""
+    """A search planner picks one of the legal actions at the robot's node (Find, a look there,
+    a Move per ``move_to``); the baselines (``any_node``) move to any graph node, as the thesis'
+    Greedy and Random do."""
     legal = agent.problem.all_actions if any_node else agent.problem.actions[agent.robot_node]
     assert planned.action in legal
     assert set(planned.stats) >= {"num_sims", "planning_time_s", "max_depth"}
@@ -42,24 +45,32 @@ def _sequence(make_agent, planner_cfg: PlannerConfig, steps: int) -> list[str]:
 def assert_planner_contract(planner_name: str, make_agent, num_sims: int = 64, rollout_policy: str = "heuristic") -> None:
     """``make_agent()`` returns a fresh SearchAgent with at least one unfound target (same seed each call).
 
-    Checks: a legal action with stats; the budget (num_sims exactly for POUCT,
-    a cancel callback stops it after one chunk); determinism under a seed;
-    SearchFinishedError once every target is found (agent and planner level).
+    Checks: a legal action with stats; the budget (num_sims exactly for a search planner
+    without early stop, at most num_sims with it; a cancel callback stops it after one
+    chunk); determinism under a seed; SearchFinishedError once every target is found
+    (agent and planner level).
     """
-    cfg = PlannerConfig(type=planner_name, num_sims=num_sims, max_depth=6, rollout_policy=rollout_policy)
+    search = planner_name in SEARCH_PLANNERS
+    cfg = PlannerConfig(type=planner_name, num_sims=num_sims, max_depth=6, rollout_policy=rollout_policy,
+                        stop_stable=0)
     agent = make_agent()
     agent.set_planner(cfg)
     assert agent.has_planner
     planned = agent.plan()
-    _legal(agent, planned, any_node=planner_name != "pouct")
-    if planner_name == "pouct":
+    _legal(agent, planned, any_node=not search)
+    if search:
         assert planned.stats["num_sims"] == num_sims
         assert 1 <= planned.stats["max_depth"] <= cfg.max_depth + 1
+        # early stop on: never more than the budget, at least min_sims (or the budget)
+        agent.set_planner(cfg.model_copy(update={"stop_stable": 1, "min_sims": 16, "check_sims": 16}))
+        planned = agent.plan()
+        _legal(agent, planned, any_node=False)
+        assert 16 <= planned.stats["num_sims"] <= num_sims
         # time budget mode with a cancel callback that fires at the first poll
-        agent.set_planner(PlannerConfig(type="pouct", planning_time=600.0, rollout_policy=rollout_policy))
+        agent.set_planner(PlannerConfig(type=planner_name, planning_time=600.0, rollout_policy=rollout_policy))
         calls = []
         planned = agent.plan(cancel=lambda: calls.append(1) or True)
-        _legal(agent, planned, any_node=planner_name != "pouct")
+        _legal(agent, planned, any_node=False)
         assert len(calls) == 1 and 0 < planned.stats["num_sims"]
     else:
         assert planned.stats["num_sims"] == 0

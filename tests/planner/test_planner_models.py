@@ -30,13 +30,13 @@ def flat(i, j, k):
     return (i * S + j) * S + k
 
 
-def problem(facing=None, vis=None, p_detect=0.9, reward=None):
+def problem(facing=None, vis=None, p_detect=0.9, reward=None, motion=None):
     # node 0 at (1.5, 4, 4), node 1 at (6.5, 4, 4); both see every cell unless ``vis`` says otherwise
     nodes = [(1.5, 4.0, 4.0), (6.5, 4.0, 4.0)]
     visibility = vis or [bytearray([1]) * S**3, bytearray([1]) * S**3]
     cams = [CameraModel(60.0, 1.0, 0.5, 10.0, p_detect), CameraModel(60.0, 1.0, 0.5, 10.0, p_detect)]
     return SearchProblem(S, nodes, [[1], [0]], visibility, cams, reward or RewardConfig(), 0.1,
-                         random.Random(0), find_facing_tol_deg=facing)
+                         random.Random(0), find_facing_tol_deg=facing, motion=motion)
 
 
 PLUS_X = View.toward(1.0, 0.0, 0.0)
@@ -82,19 +82,44 @@ def test_find_needs_visibility_and_facing_tolerance():
     assert MosTransitionModel(problem(facing=25.0)).sample(s, FIND).found == 0b01
 
 
-def test_move_looks_at_an_unfound_target_and_costs():
-    p = problem()
+def test_move_takes_the_installed_view_whatever_the_targets_and_costs_seconds():
+    # (deliberately changed: the model used to turn toward the sampled target cell)
+    from genmos.config import MotionConfig
+
+    motion = MotionConfig(linear_speed=0.5, angular_speed=0.25)
+    p = problem(motion=motion)
+    down = View.toward(0.0, 0.3, -1.0)
+    p.set_views([[PLUS_X], [down, PLUS_X]], [[[0.1, 0.0]], [[0.2, 0.0], [0.0, 0.3]]])
     T, R = MosTransitionModel(p), MosRewardModel(p)
-    s = MosState(0, PLUS_X, 0b01, (flat(4, 4, 4), flat(6, 4, 0)))  # object 0 found: look at object 1
-    s2 = T.sample(s, Move(1))
-    assert s2.node == 1 and s2.found == 0b01
-    c = (6.5, 4.5, 0.5)
-    d = np.subtract(c, p.node_pos[1])
-    np.testing.assert_allclose([s2.view.fx, s2.view.fy, s2.view.fz], d / np.linalg.norm(d))
-    assert p.in_view(1, s2.view, 1, s.objs[1])
+    for objs in [(flat(4, 4, 4), flat(6, 4, 0)), (flat(0, 0, 0), flat(7, 7, 7)), (-1, flat(1, 1, 1))]:
+        s = MosState(0, PLUS_X, 0, objs)
+        s2 = T.sample(s, Move(1))
+        assert s2.node == 1 and s2.look == 0 and s2.view is down and s2.objs == objs
+        s3 = T.sample(s, Move(1, 1))
+        assert s3.look == 1 and s3.view is PLUS_X
     r = p.reward
-    expect = r.step_cost + r.cost_per_m * 0.5 + r.cost_per_rad * PLUS_X.angle_to(s2.view)
-    assert R.sample(s, Move(1), s2) == pytest.approx(-expect)
+    # 0.5 m at 0.5 m/s and the rotation from +x to ``down`` at 0.25 rad/s, in seconds x cost_per_s
+    rot = PLUS_X.rotation_to(down)
+    R_a, R_b = PLUS_X.matrix(), down.matrix()
+    assert rot == pytest.approx(np.arccos((np.trace(R_a.T @ R_b) - 1) / 2))
+    s2 = T.sample(MosState(0, PLUS_X, 0, (0, 0)), Move(1))
+    expect = r.step_cost + r.cost_per_s * (0.5 / 0.5 + rot / 0.25)
+    assert R.sample(MosState(0, PLUS_X, 0, (0, 0)), Move(1), s2) == pytest.approx(-expect)
+    assert p.move_cost(0, PLUS_X, 1, down) == pytest.approx(expect)
+    # a look in place costs only the turn
+    s4 = T.sample(s2, Move(1, 1))
+    assert R.sample(s2, Move(1, 1), s4) == pytest.approx(-(r.step_cost + r.cost_per_s * rot / 0.25))
+
+
+def test_rotation_angle_is_the_geodesic_between_orientations():
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        a, b = (View.toward(*rng.normal(size=3)) for _ in range(2))
+        ref = (Rotation.from_matrix(a.matrix()).inv() * Rotation.from_matrix(b.matrix())).magnitude()
+        assert a.rotation_to(b) == pytest.approx(ref, abs=1e-7)
+        assert a.rotation_to(b) >= a.angle_to(b) - 1e-9
 
 
 def test_terminal_states_are_absorbing_with_zero_reward():
@@ -129,23 +154,45 @@ def test_detection_probability_from_detector():
     assert detection_probability(1e9, 0.0) == pytest.approx(0.999)
 
 
-def test_heuristic_rollout_prefers_find_then_seeing_nodes():
+def test_heuristic_rollout_reads_the_history_not_the_hidden_cells():
+    # (deliberately changed: the rollout used to Find when the state's target was in view)
     p = problem()
+    p.set_views([[PLUS_X], [PLUS_X]], [[[0.0, 0.0]], [[0.5, 0.0]]])
     pol = MosPolicyModel(p, "heuristic")
-    s = MosState(0, PLUS_X, 0, (flat(4, 4, 4), flat(0, 0, 0)))
-    assert pol.rollout(s) is FIND
-    # nothing in view from node 0's view; only node 1 sees object 0's cell
-    vis0 = bytearray(S**3)
-    vis1 = bytearray(S**3)
-    vis1[flat(0, 4, 4)] = 1
-    p = problem(vis=[vis0, vis1])
-    pol = MosPolicyModel(p, "heuristic")
-    s = MosState(0, PLUS_X, 0, (flat(0, 4, 4), flat(0, 0, 0)))
-    assert {pol.rollout(s).name for _ in range(20)} == {"move-1"}
-    acts = pol.get_all_actions(state=s)
+    in_view = MosState(0, PLUS_X, 0, (flat(4, 4, 4), flat(0, 0, 0)))
+    elsewhere = MosState(0, PLUS_X, 0, (flat(0, 0, 0), flat(0, 1, 0)))
+    seen = ((Move(0), p.observation(0b01)),)
+    missed = ((Move(0), p.observation(0)),)
+    for s in (in_view, elsewhere):  # same history, same choice wherever the targets are
+        assert pol.rollout(s, seen) is FIND
+        assert pol.rollout(s, missed) is not FIND
+    p.root_detected = 0b10  # the real last observation, at the root (no history yet)
+    assert pol.rollout(elsewhere, ()) is FIND
+    assert pol.rollout(MosState(0, PLUS_X, 0b10, elsewhere.objs), ()) is not FIND  # already found
+    # Moves weighted by the belief mass their view sees: node 1's view sees 0.5, node 0's none
+    p.root_detected = 0
+    names = [pol.rollout(s, missed).name for s in (in_view, elsewhere) for _ in range(200)]
+    assert names.count("move-1") > 0.95 * len(names)
+    acts = pol.get_all_actions(state=in_view)
     assert isinstance(acts, list) and [a.name for a in acts] == ["find", "move-0", "move-1"]
     rnd = MosPolicyModel(p, "random")
-    assert {rnd.rollout(s).name for _ in range(200)} == {"find", "move-0", "move-1"}
+    assert {rnd.rollout(in_view).name for _ in range(200)} == {"find", "move-0", "move-1"}
+
+
+def test_move_targets_all_nodes_or_neighbours():
+    nodes = [(1.5, 4.0, 4.0), (4.0, 4.0, 4.0), (6.5, 4.0, 4.0)]
+    vis = [bytearray([1]) * S**3] * 3
+    cams = [CameraModel(60.0, 1.0, 0.5, 10.0, 0.9)]
+    args = (S, nodes, [[1], [0, 2], [1]], vis, cams, RewardConfig(), 0.1, random.Random(0))
+    p_all = SearchProblem(*args, move_to="all")
+    p_nb = SearchProblem(*args, move_to="neighbors")
+    two = [View.toward(1.0, 0.0, 0.0), View.toward(0.0, 1.0, 0.0)]
+    for p in (p_all, p_nb):
+        p.set_views([two, two, two])
+    assert [a.name for a in p_all.actions[0]] == ["find", "move-0", "move-0-look1", "move-1", "move-2"]
+    assert [a.name for a in p_nb.actions[0]] == ["find", "move-0", "move-0-look1", "move-1"]
+    with pytest.raises(ValueError):
+        SearchProblem(*args, move_to="nowhere")
 
 
 def test_actions_are_hashable_with_names():

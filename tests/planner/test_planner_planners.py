@@ -114,18 +114,20 @@ def test_greedy_heads_for_the_highest_belief():
     assert found == ["cup"], [a.action.name for a in actions]
 
 
-def test_pouct_tree_is_reused_between_steps():
+def test_pouct_plans_each_step_on_a_fresh_tree_with_the_new_views():
+    # (deliberately changed: the tree used to be kept between steps; the look directions now
+    # follow the belief, so the old tree's states describe views the robot no longer has)
     agent = make_agent(_cfg(prior="uniform"))
-    agent.set_planner(PlannerConfig(num_sims=300))
+    agent.set_planner(PlannerConfig(num_sims=200))
     planned = agent.plan()
     assert isinstance(planned, PlannedMove)
-    child = agent.planner._pomdp_agent.tree[planned.action][agent.problem.observation(0)]
-    assert child is not None
-    agent.update(planned.camera_pose7, [], action=planned)  # nothing seen: small belief change
-    assert agent.planner._pomdp_agent.tree.children is child.children
-    # a Find that finds an object changes what matters: the tree is dropped
-    agent.update(planned.camera_pose7, [], objects_found=["cup"], action=planned)
-    assert agent.planner._pomdp_agent is None
+    first = agent.planner._searches[0].agent.tree
+    views_before = [list(v) for v in agent.problem.views]
+    agent.update(planned.camera_pose7, [], action=planned)
+    agent.plan()
+    tree = agent.planner._searches[0].agent.tree
+    assert tree is not first and tree.num_visits <= 200
+    assert [list(v) for v in agent.problem.views] != views_before
 
 
 def test_greedy_moves_straight_to_the_node_nearest_the_best_cell():

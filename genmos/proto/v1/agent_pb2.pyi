@@ -28,6 +28,7 @@ class PlannerType(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     PLANNER_TYPE_POUCT: _ClassVar[PlannerType]
     PLANNER_TYPE_GREEDY: _ClassVar[PlannerType]
     PLANNER_TYPE_RANDOM: _ClassVar[PlannerType]
+    PLANNER_TYPE_MR_POUCT: _ClassVar[PlannerType]
 
 class RolloutPolicy(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
@@ -51,6 +52,7 @@ PLANNER_TYPE_UNSPECIFIED: PlannerType
 PLANNER_TYPE_POUCT: PlannerType
 PLANNER_TYPE_GREEDY: PlannerType
 PLANNER_TYPE_RANDOM: PlannerType
+PLANNER_TYPE_MR_POUCT: PlannerType
 ROLLOUT_POLICY_UNSPECIFIED: RolloutPolicy
 ROLLOUT_POLICY_HEURISTIC: RolloutPolicy
 ROLLOUT_POLICY_RANDOM: RolloutPolicy

@@ -1,0 +1,175 @@
+"""The planning model matches execution: look directions, visibility range, costs in seconds,
+adaptive budgets, Greedy's seeded tie-break (issue 9). Budgets are simulation counts."""
+
+from __future__ import annotations
+
+import random
+
+import numpy as np
+import pytest
+from planner_helpers import make_agent, two_tables_config
+from scipy.spatial.transform import Rotation
+
+from genmos.config import PlannerConfig, load_agent_config
+from genmos.errors import InvalidConfigError
+from genmos.planner.agent import PlannedFind, PlannedMove, look_pose
+from genmos.planner.planners import best_cell
+from genmos.planner.pomdp import MosState, MosTransitionModel
+from genmos.planner.view_graph import node_visibility, rays_visible
+
+CUP = (-0.8, -0.8, 0.8)
+BOOK = (0.8, 0.7, 0.8)  # on table 2, in view from START
+START = np.array([0.8, -0.8, 1.2])
+
+
+def _cfg(prior="occupancy", **kw):
+    cfg = two_tables_config(prior)
+    cfg.update(kw)
+    return cfg
+
+
+def _model_view_world(agent, action):
+    """World rotation matrix of the view the model's transition assumes after ``action``."""
+    p = agent.problem
+    root = MosState(agent.robot_node, agent.robot_view, agent.found_mask, tuple(0 for _ in agent.object_ids))
+    s2 = MosTransitionModel(p).sample(root, action)
+    return agent.region.R @ s2.view.matrix()
+
+
+@pytest.mark.parametrize("name", ["pouct", "greedy"])
+def test_executed_move_turns_the_camera_as_the_model_assumed(name):
+    agent = make_agent(_cfg(prior="uniform", seed=2))
+    agent.set_planner(PlannerConfig(type=name, num_sims=64))
+    moves = 0
+    for _ in range(3):
+        planned = agent.plan()
+        if isinstance(planned, PlannedMove):
+            moves += 1
+            executed = Rotation.from_quat(planned.camera_pose7[3:]).as_matrix()
+            np.testing.assert_allclose(executed, _model_view_world(agent, planned.action), atol=1e-9)
+            # and the model's view does not depend on where the hidden targets are
+            p = agent.problem
+            T = MosTransitionModel(p)
+            views = {T.sample(MosState(agent.robot_node, agent.robot_view, 0, (c, c + 7)), planned.action).view
+                     for c in (0, 100, 5000, 20000)}
+            assert len(views) == 1
+            agent.update(planned.camera_pose7, [], action=planned)
+        else:
+            agent.update(agent.camera_pose7, [], action=planned)
+    assert moves >= 2
+
+
+def _brute_visibility(agent, position, far, near, occlusion):
+    S = agent.region.octree_size
+    keys = np.stack(np.unravel_index(np.arange(S**3), (S, S, S)), axis=1)
+    origin = agent.region.world_to_grid_coords(np.asarray(position, float)[None])[0]
+    d = np.linalg.norm((keys + 0.5 - origin) * agent.region.res, axis=1)
+    ok = (d >= near) & (d <= far) & agent.region.region_mask().ravel()
+    if occlusion:
+        idx = np.flatnonzero(ok)
+        ok[idx] = rays_visible(agent.occupancy, np.repeat(origin[None], idx.size, axis=0), keys[idx])
+    return ok
+
+
+@pytest.mark.parametrize("occlusion", [False, True])
+def test_node_visibility_is_the_range_ball_against_brute_force(occlusion):
+    agent = make_agent(_cfg())
+    pos = agent.graph.positions_world[1]
+    far, near = 1.0, 0.2
+    vis = np.frombuffer(node_visibility(agent.region, agent.occupancy, pos, far, occlusion=occlusion, near_m=near),
+                        dtype=np.uint8).astype(bool)
+    ref = _brute_visibility(agent, pos, far, near, occlusion)
+    if occlusion:
+        # the six frustum casts and one ray per cell agree except on grazing rays along voxel faces
+        assert (vis != ref).sum() <= 0.01 * ref.sum()
+        assert not (vis & ~_brute_visibility(agent, pos, far, near, False)).any()  # never beyond the range
+    else:
+        np.testing.assert_array_equal(vis, ref)
+
+
+def test_move_cost_is_seconds_at_the_configured_speeds():
+    agent = make_agent(_cfg(prior="uniform", motion={"linear_speed": 0.4, "angular_speed": 0.5},
+                            reward={"cost_per_s": 2.0, "step_cost": 0.5}))
+    agent.set_planner(PlannerConfig(type="random"))
+    planned = agent.plan()
+    assert isinstance(planned, PlannedMove)
+    before = agent.camera_pose7
+    dist = np.linalg.norm(planned.camera_pose7[:3] - before[:3])
+    rot = (Rotation.from_quat(before[3:]).inv() * Rotation.from_quat(planned.camera_pose7[3:])).magnitude()
+    assert planned.expected_cost == pytest.approx(0.5 + 2.0 * (dist / 0.4 + rot / 0.5), rel=1e-6)
+
+
+@pytest.mark.parametrize("bad", [{"motion": {"linear_speed": 0}}, {"motion": {"angular_speed": -1}},
+                                 {"motion": {"warp": 1}}, {"reward": {"cost_per_s": -1}},
+                                 {"reward": {"cost_per_m": 1}}, {"planner": {"look_directions": 0}},
+                                 {"planner": {"mr_levels": [1, 1]}}, {"planner": {"move_to": "far"}},
+                                 {"planner": {"stop_stable": -1}}, {"planner": {"type": "mrpouct"}}])
+def test_motion_and_planner_keys_are_validated(bad):
+    cfg = {"objects": [{"id": "cup"}], **bad}
+    key = next(iter(bad)) + "." + next(iter(next(iter(bad.values()))))
+    with pytest.raises(InvalidConfigError, match=key.replace(".", r"\.")):
+        load_agent_config(cfg)
+
+
+def _gt_agent(position, pose7):
+    cfg = _cfg()
+    cfg["objects"] = [{"id": "cup", "size": 0.1, "prior": {"type": "groundtruth", "position": list(position)}}]
+    return make_agent(cfg, pose=pose7)
+
+
+def test_early_stop_is_cheap_when_clear_and_uses_the_budget_when_not():
+    stop = {"num_sims": 3000, "min_sims": 64, "check_sims": 32, "stop_stable": 3}
+    # easy: the target is in view and was just detected: Find is clearly best
+    from planner_helpers import true_detections
+
+    agent = _gt_agent(BOOK, look_pose(START, BOOK))
+    dets = true_detections(agent, {"cup": BOOK}, agent.camera_pose7)
+    assert dets, "scene: the cup must be visible"
+    agent.update(agent.camera_pose7, dets)
+    agent.set_planner(PlannerConfig(**stop))
+    easy = agent.plan()
+    assert isinstance(easy, PlannedFind)
+    assert easy.stats["stopped_early"] and easy.stats["num_sims"] <= 64 + 4 * 32
+    # balanced: a uniform belief, many near-equal moves
+    agent = make_agent(_cfg(prior="uniform", seed=1))
+    agent.set_planner(PlannerConfig(**stop))
+    hard = agent.plan()
+    assert hard.stats["num_sims"] >= 4 * easy.stats["num_sims"]
+    # the same seed gives the same count (num_sims mode is deterministic)
+    again = make_agent(_cfg(prior="uniform", seed=1))
+    again.set_planner(PlannerConfig(**stop))
+    assert again.plan().stats["num_sims"] == hard.stats["num_sims"]
+    # stop_stable 0: always the whole budget
+    agent = _gt_agent(BOOK, look_pose(START, BOOK))
+    agent.update(agent.camera_pose7, dets)
+    agent.set_planner(PlannerConfig(num_sims=300, stop_stable=0))
+    assert agent.plan().stats["num_sims"] == 300
+
+
+def test_greedy_breaks_ties_uniformly_under_the_seed():
+    from scipy.stats import chisquare
+
+    agent = make_agent(_cfg(prior="uniform"))
+    agent.prepare_planning()
+    S = agent.region.octree_size
+    g = agent.beliefs["cup"].prob_grid(0).ravel()
+    tied = np.flatnonzero(g >= g.max() * (1 - 1e-9))
+    assert tied.size > 1000  # uniform prior: every cell of G* ties
+    rnd = random.Random(5)
+    draws = np.array([best_cell(agent, rnd) for _ in range(300)])
+    assert np.isin(draws, tied).all()
+    keys = np.stack(np.unravel_index(draws, (S, S, S)), axis=1)
+    octant = ((keys[:, 0] >= S // 2) * 4 + (keys[:, 1] >= S // 2) * 2 + (keys[:, 2] >= S // 2)).astype(int)
+    t_keys = np.stack(np.unravel_index(tied, (S, S, S)), axis=1)
+    t_oct = (t_keys[:, 0] >= S // 2) * 4 + (t_keys[:, 1] >= S // 2) * 2 + (t_keys[:, 2] >= S // 2)
+    expected = np.bincount(t_oct, minlength=8) / tied.size * draws.size
+    observed = np.bincount(octant, minlength=8)
+    keep = expected > 0
+    assert chisquare(observed[keep], expected[keep]).pvalue > 1e-3  # seeded: deterministic
+    assert len(set(draws.tolist())) > 250  # not a fixed cell
+    # the same seed draws the same cells; the planner's own generator is seeded from the config
+    assert [best_cell(agent, random.Random(5)) for _ in range(3)] == [best_cell(agent, random.Random(5))] * 3
+    a, b = make_agent(_cfg(prior="uniform", seed=4)), make_agent(_cfg(prior="uniform", seed=4))
+    for x in (a, b):
+        x.set_planner(PlannerConfig(type="greedy"))
+    assert [a.plan().node_id for _ in range(3)] == [b.plan().node_id for _ in range(3)]

@@ -20,8 +20,10 @@ view_graph:
   # reach_min / reach_max: unset = the region box; set per room in map coordinates
   # (head camera height 1.0-1.5 m with the torso down/up).
 reward:
-  cost_per_m: 2.0            # MOVO moves slowly: penalize distance more
-  cost_per_rad: 0.5
+  cost_per_s: 1.0            # a second of motion; MOVO's slowness comes from its speeds
+motion:
+  linear_speed: 0.4          # m/s, MOVO's base in a room
+  angular_speed: 0.6         # rad/s, base turn / pan-tilt head
 planner:
   type: pouct
   planning_time: 1.0

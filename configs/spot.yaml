@@ -23,8 +23,10 @@ view_graph:
   # reach_min / reach_max: unset = the region box (the region center moves with the robot);
   # set them per site in map coordinates to bound the gripper camera height.
 reward:
-  cost_per_m: 1.0            # walking dominates the cost
-  cost_per_rad: 0.5
+  cost_per_s: 1.0            # a second of motion (walking dominates)
+motion:
+  linear_speed: 0.7          # m/s, Spot walking in a cluttered room
+  angular_speed: 0.8         # rad/s, body turn + gripper camera rotation
 planner:
   type: pouct
   planning_time: 1.0         # real robot: 1 s of thinking per step

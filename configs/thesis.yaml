@@ -24,6 +24,10 @@ reward:
   r_find_correct: 100        # thesis rewards
   r_find_wrong: -100
   step_cost: 1
+  cost_per_s: 1              # Move cost per second of motion
+motion:                      # the simulator's default speeds (genmos sim)
+  linear_speed: 1.0
+  angular_speed: 0.87
 planner:
   type: pouct                # the thesis' planner
   num_sims: 200              # > 0 overrides planning_time

@@ -20,8 +20,10 @@ view_graph:
   reach_min: [-0.3, -0.8, 0.15]  # box inside the arm's ~0.85 m reach, base frame, m
   reach_max: [0.85, 0.8, 0.9]
 reward:
-  cost_per_m: 0.5            # arm moves are cheap
-  cost_per_rad: 0.2
+  cost_per_s: 1.0            # a second of arm motion
+motion:                      # what the arm's camera does (tool speed, wrist rotation)
+  linear_speed: 0.25         # m/s, a cautious tool speed near people
+  angular_speed: 1.0         # rad/s
 planner:
   type: pouct
   planning_time: 0.5

@@ -203,8 +203,9 @@ class PlannerConfig(_Strict):
     Budget (``pouct``, ``mr-pouct``): at most ``num_sims`` simulations when > 0 (deterministic
     under the seed), else at most ``planning_time`` s. With ``stop_stable`` > 0 the search
     stops early at a checkpoint (every ``check_sims`` simulations, after ``min_sims``) once
-    the root action of highest value is also the most visited one and has been the same for
-    ``stop_stable`` checkpoints in a row: clear steps cost little, balanced ones use the budget.
+    the same root action has been clear for ``stop_stable`` checkpoints in a row: highest
+    value, most visits, and a value at least ``stop_gap x reward.r_find_correct`` above the
+    runner-up's. Clear steps cost little, balanced ones use the budget.
     """
 
     type: Literal["pouct", "greedy", "random", "mr-pouct"] = Field(
@@ -215,7 +216,10 @@ class PlannerConfig(_Strict):
     min_sims: int = Field(128, ge=1, description="simulations always run before an early stop")
     check_sims: int = Field(64, ge=1, le=100000, description="simulations between early-stop checkpoints")
     stop_stable: int = Field(
-        3, ge=0, le=1000, description="checkpoints agreeing on the best action needed to stop; 0 = full budget"
+        2, ge=0, le=1000, description="checkpoints in a row with the same clear best action to stop; 0 = full budget"
+    )
+    stop_gap: float = Field(
+        0.1, ge=0, le=100, description="value lead over the runner-up that makes an action clear, x r_find_correct"
     )
     max_depth: int = Field(10, ge=1, le=200, description="POUCT search depth")
     discount: float = Field(0.95, gt=0, le=1, description="discount factor")
@@ -223,6 +227,9 @@ class PlannerConfig(_Strict):
     rollout_policy: Literal["heuristic", "random"] = Field("heuristic", description="POUCT rollout policy")
     find_facing_tol_deg: float | None = Field(
         None, gt=0, le=180, description="Find also requires the target within this angle of the view axis"
+    )
+    find_needs_detection: bool = Field(
+        True, description="POUCT's Find is legal only right after an observation that detected a target"
     )
     move_to: Literal["all", "neighbors"] = Field(
         "all", description="POUCT Move targets: every graph node, or only the node's graph neighbours"

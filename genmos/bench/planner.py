@@ -1,9 +1,12 @@
 """``genmos bench planner``: POUCT simulations per second, plan time and view-graph time.
 
-Per scene and prior: ``sims_per_s`` at planning_time = 1 s, ``plan_ms`` at
-num_sims = 200, ``graph_ms`` (sample a view graph), ``vis_ms`` (the per-node
-visibility cache of one graph: six octree-camera ray casts per node),
-``max_depth_reached`` (deepest tree node after the 1 s plan). Scenes: the
+Per scene and prior: ``sims_per_s`` at planning_time = 1 s without early stop,
+``plan_ms`` at num_sims = 200 without early stop, ``plan_adaptive_ms`` and
+``adaptive_sims`` (the default early stop, at most 2,000 simulations),
+``mr_plan_ms`` (MR-POUCT, levels 0-2, 200 simulations in all), ``views_ms``
+(choosing every node's look directions), ``graph_ms`` (sample a view graph),
+``vis_ms`` (the per-node visibility cache of one graph: six octree-camera ray
+casts per node), ``max_depth_reached`` (deepest tree node after the 1 s plan). Scenes: the
 two-tables cloud built here (3.2 x 3.2 x 2.4 m at 0.1 m, octree 32, two
 targets, 10 nodes) with uniform and occupancy priors, and the lab121 lidar map
 from ``../shared/data/lab121`` when present.
@@ -98,25 +101,40 @@ def measure(cfg_dict: dict, cloud: np.ndarray, pose7: np.ndarray, repeats: int =
     for p in g.positions_world:
         node_visibility(agent.region, agent.occupancy, p, agent._reach_m())
     vis_s = time.perf_counter() - t
-    agent.set_planner(PlannerConfig(type="pouct", planning_time=1.0))
+    agent.set_planner(PlannerConfig(type="pouct", planning_time=1.0, stop_stable=0))
     agent.prepare_planning()
+    agent.set_look_views(range(agent.problem.num_nodes))
     agent.planner.plan(agent)  # warm-up (view and observation caches)
-    agent.planner.reset()
     agent.planner.plan(agent)
     st = agent.planner.last_stats
     sims_per_s = st["num_sims"] / st["planning_time_s"]
     depth = st["max_depth"]
-    agent.set_planner(PlannerConfig(type="pouct", num_sims=200))
-    agent.prepare_planning()
-    plan_t = []
+    views_t = []
     for _ in range(repeats):
-        agent.planner.reset()
         t = time.perf_counter()
-        agent.plan()
-        plan_t.append(time.perf_counter() - t)
+        agent.set_look_views(range(agent.problem.num_nodes))
+        views_t.append(time.perf_counter() - t)
+
+    def plan_times(cfg: PlannerConfig) -> tuple[float, float]:
+        agent.set_planner(cfg)
+        ts, sims = [], []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            planned = agent.plan()
+            ts.append(time.perf_counter() - t)
+            sims.append(planned.stats["num_sims"])
+        return 1000 * float(np.median(ts)), float(np.median(sims))
+
+    plan_ms, _ = plan_times(PlannerConfig(type="pouct", num_sims=200, stop_stable=0))
+    adaptive_ms, adaptive_sims = plan_times(PlannerConfig(type="pouct", num_sims=2000))
+    mr_ms, _ = plan_times(PlannerConfig(type="mr-pouct", num_sims=200, stop_stable=0))
     return {
         "sims_per_s": round(sims_per_s, 1),
-        "plan_ms": round(1000 * float(np.median(plan_t)), 2),
+        "plan_ms": round(plan_ms, 2),
+        "plan_adaptive_ms": round(adaptive_ms, 2),
+        "adaptive_sims": int(adaptive_sims),
+        "mr_plan_ms": round(mr_ms, 2),
+        "views_ms": round(1000 * float(np.median(views_t)), 2),
         "graph_ms": round(1000 * float(min(graph_t[1:])), 2),
         "vis_ms": round(1000 * vis_s, 2),
         "max_depth_reached": int(depth),

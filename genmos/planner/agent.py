@@ -421,6 +421,8 @@ class SearchAgent:
         if getattr(self.planner, "uses_views", False):
             self.set_look_views(range(self.problem.num_nodes))
         self.problem.root_detected = self.last_detected & ~self.found_mask
+        self.problem.root_node = self.robot_node
+        self.problem.find_needs_detection = (self._planner_config or PlannerConfig()).find_needs_detection
         action = self.planner.plan(self, cancel)
         stats = dict(self.planner.last_stats)
         if action.is_find:

@@ -86,17 +86,27 @@ class _Search:
         self.last = None
         self.done = False
 
-    def checkpoint(self, config: PlannerConfig) -> None:
-        """After a chunk: count agreeing checkpoints and decide whether this search stops."""
-        tree = self.agent.tree
-        best, _ = best_root_action(tree)
-        most = max(tree.children.items(), key=lambda kv: kv[1].num_visits)[0] if tree.children else None
-        if best is not None and best == most:
-            self.stable = self.stable + 1 if best == self.last else 1
-            self.last = best
+    def checkpoint(self, config: PlannerConfig, scale: float) -> None:
+        """After a chunk: is the best root action clear (see ``POUCTPlanner``)? Count the
+        checkpoints in a row where it is, and decide whether this search stops."""
+        children = [(a, q) for a, q in self.agent.tree.children.items() if q.num_visits > 0]
+        clear = None
+        if len(children) == 1:
+            clear = children[0][0]
+        elif children and self.sims >= config.min_sims:
+            children.sort(key=lambda aq: -aq[1].value)
+            (a1, q1), (_, q2) = children[0], children[1]
+            most = max(q.num_visits for _, q in children)
+            if q1.num_visits == most and q1.value - q2.value >= config.stop_gap * scale:
+                clear = a1
+        if clear is not None:
+            self.stable = self.stable + 1 if clear == self.last else 1
+            self.last = clear
         else:
             self.stable, self.last = 0, None
-        if self.budget and self.sims >= self.budget or config.stop_stable and self.sims >= config.min_sims and self.stable >= config.stop_stable:
+        if self.budget and self.sims >= self.budget:
+            self.done = True
+        elif config.stop_stable and self.sims >= config.min_sims and self.stable >= config.stop_stable:
             self.done = True
 
 
@@ -104,10 +114,12 @@ class POUCTPlanner:
     """pomdp-py POUCT over Move(node, look) / Find with the 3D-MOS models of ``genmos.planner.pomdp``.
 
     Budget (``PlannerConfig``): at most ``num_sims`` simulations (> 0) else at most
-    ``planning_time`` seconds, run in chunks of ``check_sims``; after each chunk the
-    early-stop rule is checked (the best root action by value is the most visited and
-    has stayed the same for ``stop_stable`` checkpoints, after ``min_sims``) and
-    ``cancel()`` is polled. A fresh tree is built at every plan: the look directions
+    ``planning_time`` seconds, run in chunks of ``check_sims``; after each chunk
+    ``cancel()`` is polled and the early stop checked: after ``min_sims``, the best root
+    action is clear when it has the highest value, the most visits, and a value at least
+    ``stop_gap x r_find_correct`` above the runner-up's; the search stops once the same
+    action has been clear for ``stop_stable`` checkpoints in a row (counts only, so
+    ``num_sims`` mode stays deterministic). A fresh tree is built at every plan: the look directions
     (and with them the model) change with the belief after every observation.
     """
 
@@ -166,7 +178,7 @@ class POUCTPlanner:
                 if n > 0:
                     self._pouct(s, n).plan(s.agent)
                     s.sims += n
-                s.checkpoint(c)
+                s.checkpoint(c, s.policy.p.reward.r_find_correct)
             if not c.num_sims and time.perf_counter() - start >= c.planning_time:
                 break
             if cancel is not None and cancel():
@@ -196,8 +208,7 @@ class POUCTPlanner:
         return {a.name: v for a, v in root_values(self._searches[0].agent.tree).items()}
 
     def update(self, agent, action: MosAction, observation: MosObservation) -> None:
-        """Nothing to keep: the next plan builds a fresh tree for the new belief and views."""
-        self._searches = []
+        """Nothing to carry over: the next plan builds a fresh tree for the new belief and views."""
 
 
 class _BaselinePlanner:

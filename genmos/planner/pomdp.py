@@ -270,7 +270,9 @@ class SearchProblem:
         self.dist_m = [
             [math.dist(a, b) * self.res for b in self.node_pos] for a in self.node_pos
         ]
-        self.root_detected = 0  # detections of the last real observation (rollouts with no history)
+        self.root_detected = 0  # detections of the last real observation (at the root: no history yet)
+        self.root_node = 0  # the robot's node at the root
+        self.find_needs_detection = True
         self._obs = {}
         self._views = {}
         plus_x = View.toward(1.0, 0.0, 0.0)
@@ -289,8 +291,16 @@ class SearchProblem:
         for n in range(self.num_nodes):
             targets = self.neighbors[n] if self.move_to == "neighbors" else [m for m in range(self.num_nodes) if m != n]
             self.actions.append([FIND] + self.moves[n] + [self.moves[m][0] for m in targets])
+        self.moves_only = [acts[1:] for acts in self.actions]
         self.all_actions = [FIND] + [a for node in self.moves for a in node]
         self._rollout_cache = {}
+
+    def legal_actions(self, node: int, detected: int) -> list:
+        """Actions at ``node`` after an observation with ``detected`` bits: Find is legal only
+        right after a detection when ``find_needs_detection`` (else always)."""
+        if detected or not self.find_needs_detection:
+            return self.actions[node]
+        return self.moves_only[node]
 
     def move_action(self, node: int, look: int = 0) -> Move:
         return self.moves[node][look]
@@ -481,14 +491,17 @@ class MosRewardModel(pomdp_py.RewardModel):
 
 
 class MosPolicyModel(pomdp_py.RolloutPolicy):
-    """Legal actions: Find, the looks at the current node, Moves to the other nodes
-    (``move_to``); rollout per ``kind``, never reading the hidden target cells.
+    """Legal actions (``SearchProblem.legal_actions``): the looks at the current node, Moves to
+    the other nodes (``move_to``) and, right after an observation that detected an unfound
+    target, Find. Everything here reads the history (the robot's own actions and
+    observations), never the hidden target cells; the node of a history is that of its last
+    Move (the root's node without one), its detections those of its last observation (the
+    real last observation at the root).
 
-    ``heuristic``: Find when the last observation of the history (the real
-    last observation at the root) detected an unfound target; else a Move
-    drawn with probability proportional to the belief mass its view sees per
-    second of motion (``SearchProblem.rollout_weights``, computed from the
-    belief at planning time). ``random``: uniform over legal actions.
+    Rollout per ``kind``: ``heuristic``: Find when legal; else a Move drawn with probability
+    proportional to the belief mass its view sees per second of motion
+    (``SearchProblem.rollout_weights``, from the belief at planning time). ``random``:
+    uniform over the legal actions.
     """
 
     def __init__(self, problem: SearchProblem, kind: str = "heuristic"):
@@ -497,18 +510,28 @@ class MosPolicyModel(pomdp_py.RolloutPolicy):
         self.p = problem
         self.kind = kind
 
+    def _detected(self, history) -> int:
+        return history[-1][1].detected if history else self.p.root_detected
+
     def get_all_actions(self, state=None, history=None):
-        if state is None:
-            return self.p.all_actions
-        return self.p.actions[state.node]
+        p = self.p
+        if state is not None:
+            node = state.node
+        else:
+            node = p.root_node
+            for a, _ in reversed(history or ()):
+                if not a.is_find:
+                    node = a.node
+                    break
+        return p.legal_actions(node, self._detected(history))
 
     def rollout(self, state: MosState, history=None) -> MosAction:
         p = self.p
         rnd = p.rng.random
+        detected = self._detected(history)
         if self.kind == "random" or state.found == p.all_found:
-            acts = p.actions[state.node]
+            acts = p.legal_actions(state.node, detected)
             return acts[int(rnd() * len(acts))]
-        detected = history[-1][1].detected if history else p.root_detected
         if detected & ~state.found:
             return FIND
         acts, cum = p.rollout_weights(state.node, state.found)

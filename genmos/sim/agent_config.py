@@ -94,6 +94,7 @@ def agent_config_dict(scene: Scene, positions: dict[str, np.ndarray] | None, pri
             "reach_min": [float(x) for x in scene.reach_min],
             "reach_max": [float(x) for x in scene.reach_max],
         },
+        "motion": {"linear_speed": float(scene.linear_speed), "angular_speed": float(scene.angular_speed)},
         "seed": int(seed),
     }
     if planner:

@@ -117,33 +117,62 @@ def _gt_agent(position, pose7):
     return make_agent(cfg, pose=pose7)
 
 
+def _two_sided(values, seed, **budget):
+    """A real SearchProblem + OctreeBelief (8^3): the robot at node 0 between node 1 (left) and
+    node 2 (right), each with one look along its side; the planner's documented inputs."""
+    from types import SimpleNamespace
+
+    from genmos.config import RewardConfig
+    from genmos.octree.belief import OctreeBelief
+    from genmos.planner.planners import POUCTPlanner
+    from genmos.planner.pomdp import CameraModel, SearchProblem, View
+
+    S = 8
+    nodes = [(4.0, 4.0, 4.0), (1.5, 4.0, 4.0), (6.5, 4.0, 4.0)]
+    vis = [bytearray([1]) * S**3] * 3
+    p = SearchProblem(S, nodes, [[1, 2], [0], [0]], vis, [CameraModel(60.0, 1.0, 0.5, 3.0, 0.9)], RewardConfig(),
+                      0.1, random.Random(0))
+    left, right = View.toward(-1, 0, 0), View.toward(1, 0, 0)
+    p.set_views([[left, right], [left], [right]], [[[0.5], [0.5]], [[0.5]], [[0.5]]])
+    belief = OctreeBelief(S, values=values)
+    agent = SimpleNamespace(problem=p, planning_beliefs=lambda: [belief], robot_node=0,
+                            robot_view=View.toward(0, 1, 0), found_mask=0, last_detected=0, done=False)
+    planner = POUCTPlanner(PlannerConfig(**budget), np.random.default_rng(seed))
+    return planner.plan(agent), planner.last_stats
+
+
 def test_early_stop_is_cheap_when_clear_and_uses_the_budget_when_not():
-    stop = {"num_sims": 3000, "min_sims": 64, "check_sims": 32, "stop_stable": 3}
-    # easy: the target is in view and was just detected: Find is clearly best
+    budget = {"num_sims": 3000, "min_sims": 64, "check_sims": 32, "stop_stable": 2}
+    clear, balanced = np.zeros((8, 8, 8)), np.zeros((8, 8, 8))
+    clear[6, 4, 4] = 1  # right of the robot, in its right look
+    balanced[0, 4, 4] = balanced[7, 4, 4] = 1  # as far left as right: two equal moves
+    used_clear, used_balanced = [], []
+    for seed in range(3):
+        a, st = _two_sided(clear, seed, **budget)
+        assert a.name == "move-0-look1" and st["stopped_early"]
+        used_clear.append(st["num_sims"])
+        a, st = _two_sided(balanced, seed, **budget)
+        assert a.name in ("move-1", "move-2")
+        used_balanced.append(st["num_sims"])
+    assert max(used_clear) <= 64 + 2 * 32
+    assert min(used_balanced) >= 4 * max(used_clear)
+    # counts only: the same seed uses the same simulations
+    assert _two_sided(balanced, 1, **budget)[1]["num_sims"] == used_balanced[1]
+    # stop_stable 0: always the whole budget
+    assert _two_sided(clear, 0, **{**budget, "stop_stable": 0})[1]["num_sims"] == 3000
+
+
+def test_find_right_after_a_detection_stops_early_on_a_real_agent():
     from planner_helpers import true_detections
 
     agent = _gt_agent(BOOK, look_pose(START, BOOK))
     dets = true_detections(agent, {"cup": BOOK}, agent.camera_pose7)
-    assert dets, "scene: the cup must be visible"
+    assert dets, "scene: the book's cell must be visible"
     agent.update(agent.camera_pose7, dets)
-    agent.set_planner(PlannerConfig(**stop))
-    easy = agent.plan()
-    assert isinstance(easy, PlannedFind)
-    assert easy.stats["stopped_early"] and easy.stats["num_sims"] <= 64 + 4 * 32
-    # balanced: a uniform belief, many near-equal moves
-    agent = make_agent(_cfg(prior="uniform", seed=1))
-    agent.set_planner(PlannerConfig(**stop))
-    hard = agent.plan()
-    assert hard.stats["num_sims"] >= 4 * easy.stats["num_sims"]
-    # the same seed gives the same count (num_sims mode is deterministic)
-    again = make_agent(_cfg(prior="uniform", seed=1))
-    again.set_planner(PlannerConfig(**stop))
-    assert again.plan().stats["num_sims"] == hard.stats["num_sims"]
-    # stop_stable 0: always the whole budget
-    agent = _gt_agent(BOOK, look_pose(START, BOOK))
-    agent.update(agent.camera_pose7, dets)
-    agent.set_planner(PlannerConfig(num_sims=300, stop_stable=0))
-    assert agent.plan().stats["num_sims"] == 300
+    agent.set_planner(PlannerConfig(num_sims=3000, min_sims=64, check_sims=32))
+    planned = agent.plan()
+    assert isinstance(planned, PlannedFind)
+    assert planned.stats["stopped_early"] and planned.stats["num_sims"] <= 64 + 2 * 32
 
 
 def test_greedy_breaks_ties_uniformly_under_the_seed():

@@ -173,8 +173,14 @@ def test_heuristic_rollout_reads_the_history_not_the_hidden_cells():
     p.root_detected = 0
     names = [pol.rollout(s, missed).name for s in (in_view, elsewhere) for _ in range(200)]
     assert names.count("move-1") > 0.95 * len(names)
-    acts = pol.get_all_actions(state=in_view)
-    assert isinstance(acts, list) and [a.name for a in acts] == ["find", "move-0", "move-1"]
+    # Find is legal only right after a detection (the state's cells do not matter)
+    for s in (in_view, elsewhere):
+        assert [a.name for a in pol.get_all_actions(state=s)] == ["move-0", "move-1"]
+        assert [a.name for a in pol.get_all_actions(state=s, history=seen)] == ["find", "move-0", "move-1"]
+    # without a state (nodes pomdp-py expands in rollouts): the node of the history's last Move
+    assert [a.name for a in pol.get_all_actions(history=((Move(1), p.observation(0)),))] == ["move-1", "move-0"]
+    p.find_needs_detection = False
+    assert [a.name for a in pol.get_all_actions(state=in_view)] == ["find", "move-0", "move-1"]
     rnd = MosPolicyModel(p, "random")
     assert {rnd.rollout(in_view).name for _ in range(200)} == {"find", "move-0", "move-1"}
 

@@ -104,9 +104,7 @@ class _Search:
             self.last = clear
         else:
             self.stable, self.last = 0, None
-        if self.budget and self.sims >= self.budget:
-            self.done = True
-        elif config.stop_stable and self.sims >= config.min_sims and self.stable >= config.stop_stable:
+        if self.budget and self.sims >= self.budget or config.stop_stable and self.sims >= config.min_sims and self.stable >= config.stop_stable:
             self.done = True
 
 

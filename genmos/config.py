@@ -211,7 +211,7 @@ class PlannerConfig(_Strict):
     type: Literal["pouct", "greedy", "random", "mr-pouct"] = Field(
         "pouct", description="planner name in the registry"
     )
-    planning_time: float = Field(1.0, gt=0, le=600, description="maximum time per PlanAction, s")
+    planning_time: float = Field(0.5, gt=0, le=600, description="maximum time per PlanAction, s")
     num_sims: int = Field(0, ge=0, description="maximum simulations per PlanAction; > 0 overrides planning_time")
     min_sims: int = Field(128, ge=1, description="simulations always run before an early stop")
     check_sims: int = Field(64, ge=1, le=100000, description="simulations between early-stop checkpoints")

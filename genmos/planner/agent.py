@@ -193,6 +193,7 @@ class SearchAgent:
         self.last_detected = 0
         self.last_find_newly = 0
         self.graph_resamples = 0
+        self._views_for: set[int] = set()  # nodes whose look directions were chosen for this plan
         self._resample_graph()
 
     # --- properties ------------------------------------------------------------
@@ -444,7 +445,7 @@ class SearchAgent:
 
     def _move(self, action: MosAction, stats: dict) -> PlannedMove:
         n, k = action.node, action.look
-        if n not in getattr(self, "_views_for", ()):
+        if n not in self._views_for:
             self.set_look_views([n])
         view = self.problem.views[n][k]
         pos = self.graph.positions_world[n]

@@ -46,6 +46,8 @@ class AbstractSearchProblem(SearchProblem):
         self._scale = float(1 << level)
         self._beliefs = list(beliefs)
         self._tables: dict = {}
+        self._inside: dict = {}
+        self._obj_weights: dict = {}
         self._ground_keys: dict = {}
         self._views = {}
 
@@ -66,6 +68,16 @@ class AbstractSearchProblem(SearchProblem):
             c = self._ground_keys[node] = (flat, rel, coarse)
         return c
 
+    def _weights(self, obj: int) -> tuple[np.ndarray, np.ndarray]:
+        """(flat ground probabilities, their sums per level node) of object ``obj`` (cached)."""
+        w = self._obj_weights.get(obj)
+        if w is None:
+            g = self._beliefs[obj].prob_grid(0)
+            f = 1 << self.level
+            den = g.reshape(self.size, f, self.size, f, self.size, f).sum(axis=(1, 3, 5)).ravel()
+            w = self._obj_weights[obj] = (g.ravel(), den)
+        return w
+
     def in_view_table(self, node: int, view: View, obj: int) -> bytearray:
         """bytearray over level nodes: 1 where the view from ``node`` sees at least half of the node's
         belief-weighted ground cells of object ``obj`` (computed once per view)."""
@@ -75,13 +87,16 @@ class AbstractSearchProblem(SearchProblem):
             return hit[1]
         n_coarse = self.size**3
         flat, rel, coarse = self._visible_ground(node)
-        inside = frustum_mask(rel, view, self.cameras[obj]) if flat.size else np.zeros(0, dtype=bool)
-        b = self._beliefs[obj]
-        w = b.prob_grid(0).ravel()[flat]
-        num = np.bincount(coarse, weights=w * inside, minlength=n_coarse)
-        f = 1 << self.level
-        den = b.prob_grid(0).reshape(self.size, f, self.size, f, self.size, f).sum(axis=(1, 3, 5)).ravel()
-        uni = np.bincount(coarse, weights=inside.astype(float), minlength=n_coarse) / float(1 << (3 * self.level))
+        cam = self.cameras[obj]
+        ikey = (node, id(view), id(cam))
+        ins = self._inside.get(ikey)
+        if ins is None or ins[0] is not view:
+            inside = frustum_mask(rel, view, cam) if flat.size else np.zeros(0, dtype=bool)
+            uni = np.bincount(coarse, weights=inside.astype(float), minlength=n_coarse) / float(1 << (3 * self.level))
+            ins = self._inside[ikey] = (view, inside, uni)
+        _, inside, uni = ins
+        g, den = self._weights(obj)
+        num = np.bincount(coarse[inside], weights=g[flat[inside]], minlength=n_coarse)
         with np.errstate(invalid="ignore", divide="ignore"):
             frac = np.where(den > 0, num / np.where(den > 0, den, 1.0), uni)
         table = bytearray((frac >= 0.5).astype(np.uint8).tobytes())

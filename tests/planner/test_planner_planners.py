@@ -53,10 +53,15 @@ def _gt_agent(position, pose7, objects=("cup",)):
 
 
 def test_pouct_finds_when_belief_is_in_view():
+    # (deliberately changed: Find is legal only right after a detection, so the camera first
+    # observes; before, POUCT declared from the prior alone)
     start = np.array([0.8, -0.8, 1.2])
     agent = _gt_agent(BOOK, look_pose(start, BOOK))
-    assert true_detections(agent, {"cup": BOOK}, agent.camera_pose7), "scene: the cell must be visible"
+    dets = true_detections(agent, {"cup": BOOK}, agent.camera_pose7)
+    assert dets, "scene: the cell must be visible"
     agent.set_planner(PlannerConfig(num_sims=300))
+    assert not isinstance(agent.plan(), PlannedFind)  # nothing detected yet: look first
+    agent.update(agent.camera_pose7, dets)
     planned = agent.plan()
     assert isinstance(planned, PlannedFind)
     assert planned.object_ids == ["cup"]

@@ -38,6 +38,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", type=Path, default=REPO / "out" / "suite.jsonl", dest="json_out",
                    help="JSON lines of every trial record")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: cores)")
+    p.add_argument("--server", default=None,
+                   help="address of a running server for every worker (default: one in-process server per worker)")
     p.add_argument("--planners", default=None,
                    help="comma-separated planner types (default: every type in the planner registry)")
     p.add_argument("--scene", action="append", default=None,
@@ -148,14 +150,14 @@ def analyze(records: list[dict], budgets: dict[str, float], planners: list[str])
 _WORKER: dict = {}
 
 
-def _worker_client():
-    """This process's client to its own in-process server (created on first use)."""
+def _worker_client(address: str | None):
+    """This process's client: to ``address``, or to its own in-process server (created on first use)."""
     if "client" not in _WORKER:
         import atexit
 
         from genmos.sim.trial import connect
 
-        ctx = connect(None)
+        ctx = connect(address)
         client, _ = ctx.__enter__()
         _WORKER["client"] = client
         atexit.register(ctx.__exit__, None, None, None)
@@ -173,9 +175,10 @@ def run_task(task: dict) -> dict:
     scene = load_scene(task["scene_path"])
     spec = TrialSpec(planner=task["planner"], prior=task["prior"], res=0.1, planner_params=task["params"],
                      max_steps=task["max_steps"])
-    out = run_trial(_worker_client(), scene, spec, seed=task["seed"], trial=task["trial"],
+    out = run_trial(_worker_client(task.get("server")), scene, spec, seed=task["seed"], trial=task["trial"],
                     robot_id=f"suite-{scene.name}-{task['planner']}-{task['seed']}-{os.getpid()}")
-    return {**out.record, "scene_file": task["scene_file"], "settings": task["settings"]}
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    return {**out.record, "scene_file": task["scene_file"], "settings": task["settings"], "load_avg_1m": load}
 
 
 def _scene_files(args) -> tuple[list[tuple[Path, object]], list[dict]]:
@@ -190,6 +193,8 @@ def _scene_files(args) -> tuple[list[tuple[Path, object]], list[dict]]:
         try:
             scene = load_scene(path)
         except SceneDataMissing as e:
+            if args.scene and path.stem not in args.scene:
+                continue
             skipped.append({"scene_file": path.name, "reason": str(e)})
             print(f"skipping {path.name}: {e}", file=sys.stderr)
             continue
@@ -231,7 +236,8 @@ def run(args) -> int:
     settings = {"prior": args.prior, "max_steps": args.max_steps, **params}
     seeds = [args.seed + k for k in range(args.trials)]
     tasks = [{"scene_path": str(path), "scene_file": path.name, "planner": p, "seed": s, "trial": k,
-              "prior": args.prior, "params": params, "max_steps": args.max_steps, "settings": settings}
+              "prior": args.prior, "params": params, "max_steps": args.max_steps, "settings": settings,
+              "server": args.server}
              for path, _ in scenes for p in planners for k, s in enumerate(seeds)]
     done: dict[tuple, dict] = {}
     if args.resume and args.json_out.exists():
@@ -276,7 +282,7 @@ def run(args) -> int:
     result = analyze(records, budgets, planners)
     summary = {"type": "suite", "trials": args.trials, "seeds": [seeds[0], seeds[-1]], "planners": planners,
                "scenes": [sc.name for _, sc in scenes], "skipped": skipped, "settings": settings,
-               "jobs": args.jobs, **result}
+               "jobs": args.jobs, "load_avg_1m": _load_range(records), **result}
     print(json.dumps(_clean(summary)))
     cmd = _command(args)
     if not args.no_plot:
@@ -331,7 +337,8 @@ def markdown(summary: dict, scenes, cmd: str, plot_path: Path | None, doc: Path)
         (f"Measured {dt.date.today().isoformat()} with `{cmd}` ({summary['trials']} trials per scene and planner, "
         f"seeds {summary['seeds'][0]}..{summary['seeds'][1]}, paired across planners; prior "
         f"{summary['settings']['prior']}; Python {platform.python_version()}, {platform.machine()}, "
-        f"{os.cpu_count()} cores shared with other sessions). Success: every target correctly found within the "
+        f"{os.cpu_count()} cores shared with other sessions{_load(summary)}). Planning and update are wall-clock "
+        "times, so they grow with the machine's load. Success: every target correctly found within the "
         "budget, with its 95% Wilson interval. Times are mean ± std over trials; total = planning + belief "
         "update (RPC round trips) + simulated motion along the collision-free path. \"capped\" counts a failed "
         "trial at the scene's budget. Scenes: docs/simulator.md."),
@@ -370,6 +377,17 @@ def markdown(summary: dict, scenes, cmd: str, plot_path: Path | None, doc: Path)
             rel = str(plot_path)
         lines += ["", f"![suite: mean capped total time per scene and planner]({rel})"]
     return "\n".join(lines)
+
+
+def _load_range(records: list[dict]) -> list[float] | None:
+    """[min, max] of the 1-minute load average at the end of the trials (None when unknown)."""
+    loads = [r["load_avg_1m"] for r in records if r.get("load_avg_1m") is not None]
+    return [min(loads), max(loads)] if loads else None
+
+
+def _load(summary: dict) -> str:
+    r = summary.get("load_avg_1m")
+    return f", 1-minute load average {r[0]:.0f}-{r[1]:.0f} at the trials' ends" if r else ""
 
 
 def _ci(d: dict) -> str:
@@ -417,12 +435,13 @@ def plot(result: dict, scene_names: list[str], planners: list[str], path: Path) 
         m = [cells.get(s, {}).get(p, {}).get("capped_total_time_s", (np.nan, 0))[0] for s in scene_names]
         e = [cells.get(s, {}).get(p, {}).get("capped_total_time_s", (0, 0))[1] for s in scene_names]
         bars = ax.bar(x + (i - (len(planners) - 1) / 2) * w, m, w, yerr=e, capsize=2, label=p)
-        for b, s in zip(bars, scene_names):
+        for b, s, err in zip(bars, scene_names, e):
             c = cells.get(s, {}).get(p)
             if c:
-                ax.text(b.get_x() + b.get_width() / 2, b.get_height() + 1, f"{c['successes']}/{c['n']}",
+                ax.text(b.get_x() + b.get_width() / 2, b.get_height() + err + 1, f"{c['successes']}/{c['n']}",
                         ha="center", va="bottom", fontsize=6)
     ax.set_xticks(x, scene_names, rotation=30, ha="right", fontsize=8)
+    ax.set_ylim(bottom=0)
     ax.set_ylabel("capped total time, s (failed = budget)")
     ax.set_title("genmos bench suite: mean ± std, successes above bars")
     ax.legend(fontsize=8)

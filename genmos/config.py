@@ -224,7 +224,9 @@ class PlannerConfig(_Strict):
     max_depth: int = Field(10, ge=1, le=200, description="POUCT search depth")
     discount: float = Field(0.95, gt=0, le=1, description="discount factor")
     exploration_const: float = Field(100.0, ge=0, description="UCB1 exploration constant")
-    rollout_policy: Literal["heuristic", "random"] = Field("heuristic", description="POUCT rollout policy")
+    rollout_policy: Literal["heuristic", "random", "target"] = Field(
+        "heuristic", description="POUCT rollout policy (target: reads the sampled target cells, see pomdp.py)"
+    )
     find_facing_tol_deg: float | None = Field(
         None, gt=0, le=180, description="Find also requires the target within this angle of the view axis"
     )
@@ -232,7 +234,7 @@ class PlannerConfig(_Strict):
         True, description="POUCT's Find is legal only right after an observation that detected a target"
     )
     move_to: Literal["all", "neighbors"] = Field(
-        "all", description="POUCT Move targets: every graph node, or only the node's graph neighbours"
+        "neighbors", description="POUCT Move targets: the node's graph neighbours (thesis), or every graph node"
     )
     look_directions: int = Field(3, ge=1, le=16, description="belief-chosen look directions per view position")
     mr_levels: tuple[int, ...] = Field(

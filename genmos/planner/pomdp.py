@@ -501,11 +501,13 @@ class MosPolicyModel(pomdp_py.RolloutPolicy):
     Rollout per ``kind``: ``heuristic``: Find when legal; else a Move drawn with probability
     proportional to the belief mass its view sees per second of motion
     (``SearchProblem.rollout_weights``, from the belief at planning time). ``random``:
-    uniform over the legal actions.
+    uniform over the legal actions. ``target`` (peeks, for comparison): Find when legal;
+    else a Move whose view sees an unfound target cell of the rollout's state (random among
+    them), else as ``heuristic``: the rollout knows where the targets are, the tree does not.
     """
 
     def __init__(self, problem: SearchProblem, kind: str = "heuristic"):
-        if kind not in ("heuristic", "random"):
+        if kind not in ("heuristic", "random", "target"):
             raise ValueError(f"unknown rollout policy {kind!r}")
         self.p = problem
         self.kind = kind
@@ -535,6 +537,12 @@ class MosPolicyModel(pomdp_py.RolloutPolicy):
         if detected & ~state.found:
             return FIND
         acts, cum = p.rollout_weights(state.node, state.found)
+        if self.kind == "target":
+            good = [a for a in acts if any(not state.found >> j & 1 and p.in_view(a.node, p.views[a.node][a.look], j,
+                                                                               state.objs[j])
+                                           for j in range(p.num_objects))]
+            if good:
+                return good[int(rnd() * len(good))]
         i = bisect.bisect_right(cum, rnd() * cum[-1])
         return acts[min(i, len(acts) - 1)]
 

@@ -185,6 +185,17 @@ def test_heuristic_rollout_reads_the_history_not_the_hidden_cells():
     assert {rnd.rollout(in_view).name for _ in range(200)} == {"find", "move-0", "move-1"}
 
 
+def test_target_rollout_reads_the_sampled_cells():
+    p = problem()
+    right, left = View.toward(1.0, 0.0, 0.0), View.toward(-1.0, 0.0, 0.0)
+    p.set_views([[right, left], [left]], [[[0.0, 0.0], [0.0, 0.0]], [[0.0, 0.0]]])
+    pol = MosPolicyModel(p, "target")
+    missed = ((Move(1), p.observation(0)),)
+    # the cell (0, 4, 4) is left of both nodes: node 0's left look and node 1's look see it
+    s = MosState(0, PLUS_X, 0, (flat(0, 4, 4), -1), look=0)
+    assert {pol.rollout(s, missed).name for _ in range(40)} == {"move-0-look1", "move-1"}
+
+
 def test_move_targets_all_nodes_or_neighbours():
     nodes = [(1.5, 4.0, 4.0), (4.0, 4.0, 4.0), (6.5, 4.0, 4.0)]
     vis = [bytearray([1]) * S**3] * 3

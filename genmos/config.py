@@ -225,7 +225,7 @@ class PlannerConfig(_Strict):
     discount: float = Field(0.95, gt=0, le=1, description="discount factor")
     exploration_const: float = Field(100.0, ge=0, description="UCB1 exploration constant")
     rollout_policy: Literal["heuristic", "random", "target"] = Field(
-        "heuristic", description="POUCT rollout policy (target: reads the sampled target cells, see pomdp.py)"
+        "target", description="POUCT rollout policy (target reads the sampled target cells, heuristic does not)"
     )
     find_facing_tol_deg: float | None = Field(
         None, gt=0, le=180, description="Find also requires the target within this angle of the view axis"

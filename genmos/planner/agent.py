@@ -193,6 +193,7 @@ class SearchAgent:
         self.last_detected = 0
         self.last_find_newly = 0
         self.graph_resamples = 0
+        self._last_find_failed = False  # the last executed action was a Find that found nothing
         self._views_for: set[int] = set()  # nodes whose look directions were chosen for this plan
         self._resample_graph()
 
@@ -423,6 +424,7 @@ class SearchAgent:
             self.set_look_views(range(self.problem.num_nodes))
         self.problem.root_detected = self.last_detected & ~self.found_mask
         self.problem.root_node = self.robot_node
+        self.problem.root_find_blocked = self._last_find_failed
         self.problem.find_needs_detection = (self._planner_config or PlannerConfig()).find_needs_detection
         action = self.planner.plan(self, cancel)
         stats = dict(self.planner.last_stats)
@@ -627,6 +629,7 @@ class SearchAgent:
                 detected |= 1 << self._index[oid]
         self.last_detected = detected
         self.last_find_newly = len(self._found - prev_found)
+        self._last_find_failed = isinstance(action, PlannedFind) and self.last_find_newly == 0
         size = self.region.octree_size
         self._last_labeled = {}
         for oid, o in obs.items():

@@ -272,6 +272,7 @@ class SearchProblem:
         ]
         self.root_detected = 0  # detections of the last real observation (at the root: no history yet)
         self.root_node = 0  # the robot's node at the root
+        self.root_find_blocked = False  # the last real action was a Find that found nothing
         self.find_needs_detection = True
         self._obs = {}
         self._views = {}
@@ -493,7 +494,9 @@ class MosRewardModel(pomdp_py.RewardModel):
 class MosPolicyModel(pomdp_py.RolloutPolicy):
     """Legal actions (``SearchProblem.legal_actions``): the looks at the current node, Moves to
     the other nodes (``move_to``) and, right after an observation that detected an unfound
-    target, Find. Everything here reads the history (the robot's own actions and
+    target, Find; at the root not after a real Find that found nothing (the model cannot
+    tell why it failed, e.g. a wrong location: from the same view it would fail again).
+    Everything here reads the history (the robot's own actions and
     observations), never the hidden target cells; the node of a history is that of its last
     Move (the root's node without one), its detections those of its last observation (the
     real last observation at the root).
@@ -525,6 +528,8 @@ class MosPolicyModel(pomdp_py.RolloutPolicy):
                 if not a.is_find:
                     node = a.node
                     break
+        if not history and p.root_find_blocked:
+            return p.moves_only[node]
         return p.legal_actions(node, self._detected(history))
 
     def rollout(self, state: MosState, history=None) -> MosAction:

@@ -202,3 +202,20 @@ def test_greedy_breaks_ties_uniformly_under_the_seed():
     for x in (a, b):
         x.set_planner(PlannerConfig(type="greedy"))
     assert [a.plan().node_id for _ in range(3)] == [b.plan().node_id for _ in range(3)]
+
+
+def test_no_second_find_right_after_a_find_that_found_nothing():
+    from planner_helpers import true_detections
+
+    agent = _gt_agent(BOOK, look_pose(START, BOOK))
+    dets = true_detections(agent, {"cup": BOOK}, agent.camera_pose7)
+    agent.update(agent.camera_pose7, dets)
+    agent.set_planner(PlannerConfig(num_sims=200))
+    planned = agent.plan()
+    assert isinstance(planned, PlannedFind)
+    # the robot reports the Find wrong (e.g. a wrong location) and still sees the target
+    agent.update(agent.camera_pose7, dets, objects_found=[], action=planned)
+    again = agent.plan()
+    assert isinstance(again, PlannedMove)  # look again (or elsewhere) before declaring again
+    agent.update(again.camera_pose7, true_detections(agent, {"cup": BOOK}, again.camera_pose7), action=again)
+    assert not agent._last_find_failed  # a Move clears the block

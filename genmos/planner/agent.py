@@ -29,7 +29,9 @@ not force a resample at every step; a graph seeing < 2% is always resampled).
 
 Executed Find: names every unfound target with at least half of its belief
 inside the current visible frustum (at least the one with the most mass
-there), with its most probable visible cell as the location.
+there), with its most probable visible cell as the location. A named target
+the robot does not confirm found (``objects_found`` of the next update) is
+not there: its belief around the declared location drops by 1e-3.
 """
 
 from __future__ import annotations
@@ -70,7 +72,8 @@ _log = logging.getLogger(__name__)
 
 _TV_RESET = 0.3  # reset the POUCT tree when the coarse belief moved by more than this (total variation)
 _RESET_LEVEL = 2
-_MIN_COVERED = 0.02  # a graph that sees less belief mass than this is resampled at every plan
+_MIN_COVERED = 0.02
+_FAILED_FIND_FACTOR = 1e-3  # belief kept where a Find the robot did not confirm was declared  # a graph that sees less belief mass than this is resampled at every plan
 
 
 @dataclass
@@ -618,6 +621,8 @@ class SearchAgent:
                 _log.warning("observation contradicts every location of %r (alpha %g, beta %g): "
                              "its belief is left unchanged", oid, a, b)
         prev_found = set(self._found)
+        if isinstance(action, PlannedFind):
+            self._learn_from_failed_find(action, set(found_new) | self._found)
         self._found.update(found_new)
         self._pose = pose
         detected = 0
@@ -655,6 +660,29 @@ class SearchAgent:
             else:
                 self.planner.update(self, action.action, self.problem.observation(detected))
         return ObservationSummary(visible_world, int(keys.shape[0]), num_labeled)
+
+    def _learn_from_failed_find(self, action: PlannedFind, confirmed: set) -> None:
+        """A declared target that the robot did not confirm is not at the declared location: its
+        belief within the object's half size + one cell of that location is multiplied by
+        ``_FAILED_FIND_FACTOR`` (the Find's verdict is an observation; without this a label-only
+        detector's repeated Finds at the same most-probable cell never learn)."""
+        sizes = {o.id: o.size for o in self.config.objects}
+        for oid in action.object_ids:
+            loc = action.locations_world.get(oid)
+            if oid in confirmed or oid not in self._index or loc is None:
+                continue
+            size = np.broadcast_to(np.asarray(sizes[oid], dtype=float), (3,))
+            half = size / 2.0 + self.region.res
+            S = self.region.octree_size
+            lo = np.floor(self.region.world_to_grid_coords((np.asarray(loc) - half)[None])[0]).astype(int)
+            hi = np.floor(self.region.world_to_grid_coords((np.asarray(loc) + half)[None])[0]).astype(int)
+            lo, hi = np.clip(np.minimum(lo, hi), 0, S - 1), np.clip(np.maximum(lo, hi), 0, S - 1)
+            axes = [np.arange(a, b + 1) for a, b in zip(lo, hi)]
+            keys = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+            try:
+                self.beliefs[oid].update(keys, _FAILED_FIND_FACTOR)
+            except InvalidInputError:  # every bit of belief was there: keep it
+                _log.warning("a failed Find of %r covered all of its belief: left unchanged", oid)
 
     def _coarse(self, ids: list[str]) -> list[np.ndarray]:
         level = min(_RESET_LEVEL, self.region.max_level)

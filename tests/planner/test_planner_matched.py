@@ -219,3 +219,27 @@ def test_no_second_find_right_after_a_find_that_found_nothing():
     assert isinstance(again, PlannedMove)  # look again (or elsewhere) before declaring again
     agent.update(again.camera_pose7, true_detections(agent, {"cup": BOOK}, again.camera_pose7), action=again)
     assert not agent._last_find_failed  # a Move clears the block
+
+
+def test_a_find_the_robot_rejects_lowers_the_belief_at_the_declared_location():
+    from planner_helpers import true_detections
+
+    agent = make_agent(_cfg(prior="uniform"), pose=look_pose(START, BOOK))
+    agent.update(agent.camera_pose7, true_detections(agent, {"cup": BOOK}, agent.camera_pose7))
+    agent.set_planner(PlannerConfig(num_sims=100))
+    planned = agent.plan()
+    if not isinstance(planned, PlannedFind):  # scene: build the Find the robot will reject
+        from genmos.planner.agent import PlannedFind as PF
+        ids, locs = agent._find_targets()
+        planned = PF(ids, locs, {}, None)
+    oid = planned.object_ids[0]
+    loc = planned.locations_world[oid]
+    key = agent.region.world_to_grid(np.asarray(loc)[None])[0]
+    before = float(agent.beliefs[oid].prob(key)[0])
+    far = agent.region.world_to_grid(np.array([[-1.0, 1.0, 0.3]]))[0]
+    far_before = float(agent.beliefs[oid].prob(far)[0])
+    agent.update(agent.camera_pose7, [], objects_found=[], action=planned)  # rejected
+    after = float(agent.beliefs[oid].prob(key)[0])
+    far_after = float(agent.beliefs[oid].prob(far)[0])
+    assert after < 0.1 * before and far_after > far_before  # mass moved away from the declared cell
+    assert after / far_after == pytest.approx(1e-3 * before / far_before, rel=1e-6)  # the 1e-3 factor

@@ -395,7 +395,7 @@ class SearchAgent:
             uniq, inv, counts = np.unique(blk, return_inverse=True, return_counts=True)
             rel_c = keys + 0.5 - self.graph.positions_grid[node]
             rel = np.stack([np.bincount(inv, weights=rel_c[:, d], minlength=uniq.size) for d in range(3)], axis=1)
-            rel /= np.maximum(counts, 1)[:, None]
+            rel = rel.astype(float) / np.maximum(counts, 1)[:, None]  # (an empty bincount is int)
             bkeys = np.stack(np.unravel_index(uniq, (s1, s1, s1)), axis=1) << shift
             g = cache[key] = (flat, inv, rel, bkeys)
         return g

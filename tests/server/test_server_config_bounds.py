@@ -91,7 +91,8 @@ def test_configs_at_the_bounds_are_usable(client):
         {"search_region": {"octree_size": 8, "res": 0.001, "center": [1e4, -1e4, 1e4], "region_size": [0.008] * 3, "inflation": 0.005}},
         {"search_region": {"octree_size": 16, "res": 10.0, "center": [-1e4, 1e4, -1e4], "region_size": [1000.0] * 3,
                            "rotation": [0.0, 0.0, 0.38268, 0.9243]},
-         "reward": {"r_find_correct": 1e6, "r_find_wrong": -1e6, "step_cost": 1e6, "cost_per_m": 1e6},
+         "reward": {"r_find_correct": 1e6, "r_find_wrong": -1e6, "step_cost": 1e6, "cost_per_s": 1e6},
+         "motion": {"linear_speed": 100.0, "angular_speed": 1e-3},
          "planner": {"exploration_const": 1e6}},
     ]):
         center = cfg["search_region"]["center"]
@@ -139,7 +140,7 @@ def configs(draw):
         "detectors": {"o0": det},
         "view_graph": {"num_nodes": draw(st.integers(1, 4)), "num_candidates": 20, "sep": draw(st.floats(0, 10))},
         "reward": {"r_find_correct": draw(st.floats(1e-6, 1e6)), "r_find_wrong": -draw(st.floats(1e-6, 1e6)),
-                   "step_cost": draw(st.floats(0, 1e6)), "cost_per_m": draw(st.floats(0, 1e6))},
+                   "step_cost": draw(st.floats(0, 1e6)), "cost_per_s": draw(st.floats(0, 1e6))},
         "planner": {"type": draw(st.sampled_from(["pouct", "greedy", "random"])), "num_sims": 8, "max_depth": 3,
                     "discount": draw(st.floats(0.01, 1)), "exploration_const": draw(st.floats(0, 1e6))},
     }

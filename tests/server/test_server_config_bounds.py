@@ -89,7 +89,7 @@ def _use(client, rid: str, yaml_text: str, center) -> None:
 def test_configs_at_the_bounds_are_usable(client):
     for i, cfg in enumerate([
         {"search_region": {"octree_size": 8, "res": 0.001, "center": [1e4, -1e4, 1e4], "region_size": [0.008] * 3, "inflation": 0.005}},
-        {"search_region": {"octree_size": 16, "res": 10.0, "center": [-1e4, 1e4, -1e4], "region_size": [1000.0] * 3,
+        {"search_region": {"octree_size": 128, "res": 10.0, "center": [-1e4, 1e4, -1e4], "region_size": [1000.0] * 3,
                            "rotation": [0.0, 0.0, 0.38268, 0.9243]},
          "reward": {"r_find_correct": 1e6, "r_find_wrong": -1e6, "step_cost": 1e6, "cost_per_s": 1e6},
          "motion": {"linear_speed": 100.0, "angular_speed": 1e-3},

@@ -154,6 +154,7 @@ def render() -> str:
                     + _doc(C.DetectorConfig), C.DetectorConfig, "detectors.<id>.")
     lines += _table("view_graph", _doc(C.ViewGraphConfig), C.ViewGraphConfig, "view_graph.")
     lines += _table("reward", _doc(C.RewardConfig), C.RewardConfig, "reward.")
+    lines += _table("motion", _doc(C.MotionConfig), C.MotionConfig, "motion.")
     lines += _table("planner", _doc(C.PlannerConfig), C.PlannerConfig, "planner.")
     return "\n".join(lines).rstrip() + "\n"
 

@@ -28,10 +28,14 @@ PRIORS = ("uniform", "occupancy", "groundtruth")
 
 
 def planner_types() -> list[str]:
-    """Planner type names the planner registry holds (``genmos.planner.PLANNERS``), in its order."""
-    from genmos.planner import PLANNERS
+    """Planner type names the agent config accepts (``PlannerConfig.type``, the same names as the
+    planner registry ``genmos.planner.PLANNERS``; read from genmos.config: genmos.sim does not
+    import genmos.planner)."""
+    import typing
 
-    return list(PLANNERS)
+    from genmos.config import PlannerConfig
+
+    return list(typing.get_args(PlannerConfig.model_fields["type"].annotation))
 
 
 def agent_rates(scene: Scene, true_positive: float | None = None,

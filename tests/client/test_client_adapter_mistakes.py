@@ -20,7 +20,7 @@ from genmos.client.geometry import (
     quat_xyzw_to_wxyz,
 )
 from genmos.client.loop import SearchLoop
-from genmos.client.types import Box3D, Detection, Pose
+from genmos.client.types import Box3D, Detection, MoveViewpoint, Pose
 
 START = look_at((-1.2, -1.2, 1.0), (0.0, 0.0, 0.6))  # looks across the region, slightly down
 
@@ -191,7 +191,12 @@ def test_ros_style_position_quaternion_pair(client, agent):
 def test_an_aborted_move_marks_its_node_unreachable(client, agent):
     client.process_observation(agent, START)
     a = client.plan_action(agent)
-    assert a.warnings == ()
+    for _ in range(10):  # looks in place (a Move to the robot's own node) are executed, not aborted
+        if not isinstance(a, MoveViewpoint) or np.linalg.norm(np.subtract(a.goal.position, Pose.of(START).position)) > 1e-6:
+            break
+        client.process_observation(agent, a.goal, action_id=a.action_id, status="finished")
+        a = client.plan_action(agent)
+    assert isinstance(a, MoveViewpoint) and a.warnings == ()
     client.process_observation(agent, START, action_id=a.action_id, status="aborted")
     b = client.plan_action(agent)
     assert getattr(b, "node_id", None) != a.node_id

@@ -302,33 +302,85 @@ class ViewGraphConfig(_Strict):
 
 
 class RewardConfig(_Strict):
-    """Rewards of the 3D-MOS POMDP."""
+    """Rewards of the 3D-MOS POMDP, in one unit: a second of robot motion costs ``cost_per_s``.
+
+    Move reward = -(step_cost + cost_per_s x (meters / motion.linear_speed + radians /
+    motion.angular_speed)); Find = r_find_correct per newly found object (r_find_wrong if
+    none) - step_cost.
+    """
 
     r_find_correct: Float = Field(100.0, gt=0, le=REWARD_MAX, description="reward per newly found object on Find")
     r_find_wrong: Float = Field(-100.0, ge=-REWARD_MAX, lt=0, description="reward of a Find that finds nothing")
-    step_cost: Float = Field(1.0, ge=0, le=REWARD_MAX, description="fixed cost of any action")
-    cost_per_m: Float = Field(1.0, ge=0, le=REWARD_MAX, description="Move cost per meter travelled")
-    cost_per_rad: Float = Field(0.5, ge=0, le=REWARD_MAX, description="Move cost per radian turned")
+    step_cost: Float = Field(1.0, ge=0, le=REWARD_MAX, description="fixed cost of any action (deciding and observing)")
+    cost_per_s: Float = Field(1.0, ge=0, le=REWARD_MAX, description="Move cost per second of motion (at the motion.* speeds)")
+
+
+class MotionConfig(_Strict):
+    """How fast the robot moves its camera; the planner prices Moves in seconds with these.
+
+    Set them to the robot's real (or the simulator's) speeds: translation in m/s, rotation in
+    rad/s of the angle between the two camera orientations (geodesic on SO(3)).
+    """
+
+    linear_speed: Float = Field(1.0, gt=0, le=100, description="camera translation speed, m/s")
+    angular_speed: Float = Field(0.87, gt=0, le=100, description="camera rotation speed, rad/s")
 
 
 class PlannerConfig(_Strict):
-    """Planner type and hyper-parameters (CreatePlanner may override them)."""
+    """Planner type and hyper-parameters (CreatePlanner may override them).
 
-    type: Literal["pouct", "greedy", "random"] = Field("pouct", description="planner name in the registry")
+    Budget (``pouct``, ``mr-pouct``): at most ``num_sims`` simulations when > 0 (deterministic
+    under the seed), else at most ``planning_time`` s. With ``stop_stable`` > 0 the search
+    stops early at a checkpoint (every ``check_sims`` simulations, after ``min_sims``) once
+    the same root action has been clear for ``stop_stable`` checkpoints in a row: highest
+    value, most visits, and a value at least ``stop_gap x reward.r_find_correct`` above the
+    runner-up's. Clear steps cost little, balanced ones use the budget.
+    """
+
+    type: Literal["pouct", "greedy", "random", "mr-pouct"] = Field(
+        "pouct", description="planner name in the registry"
+    )
     planning_time: Float = Field(
-        0.5, gt=0, le=600, description="time budget per PlanAction, s (the server may set a lower ceiling)"
+        0.5, gt=0, le=600, description="maximum time per PlanAction, s (the server may set a lower ceiling)"
     )
     num_sims: Int = Field(
         0, ge=0, le=10_000_000,
-        description="simulations per PlanAction; > 0 overrides planning_time (the server may set a lower ceiling)",
+        description="maximum simulations per PlanAction; > 0 overrides planning_time (the server may set a lower ceiling)",
+    )
+    min_sims: Int = Field(128, ge=1, le=10_000_000, description="simulations always run before an early stop")
+    check_sims: Int = Field(64, ge=1, le=100000, description="simulations between early-stop checkpoints")
+    stop_stable: Int = Field(
+        2, ge=0, le=1000, description="checkpoints in a row with the same clear best action to stop; 0 = full budget"
+    )
+    stop_gap: Float = Field(
+        0.1, ge=0, le=100, description="value lead over the runner-up that makes an action clear, x r_find_correct"
     )
     max_depth: Int = Field(10, ge=1, le=200, description="POUCT search depth")
     discount: Float = Field(0.95, gt=0, le=1, description="discount factor")
     exploration_const: Float = Field(100.0, ge=0, le=REWARD_MAX, description="UCB1 exploration constant")
-    rollout_policy: Literal["heuristic", "random"] = Field("heuristic", description="POUCT rollout policy")
+    rollout_policy: Literal["heuristic", "random", "target"] = Field(
+        "target", description="POUCT rollout policy (target reads the sampled target cells, heuristic does not)"
+    )
     find_facing_tol_deg: Float | None = Field(
         None, gt=0, le=180, description="Find also requires the target within this angle of the view axis"
     )
+    find_needs_detection: bool = Field(
+        True, description="POUCT's Find is legal only right after an observation that detected a target"
+    )
+    move_to: Literal["all", "neighbors"] = Field(
+        "neighbors", description="POUCT Move targets: the node's graph neighbours (thesis), or every graph node"
+    )
+    look_directions: Int = Field(3, ge=1, le=16, description="belief-chosen look directions per view position")
+    mr_levels: tuple[Int, ...] = Field(
+        (0, 1, 2), min_length=1, max_length=8, description="octree levels of MR-POUCT's abstract problems"
+    )
+
+    @field_validator("mr_levels")
+    @classmethod
+    def _levels(cls, v: tuple[int, ...]) -> tuple[int, ...]:
+        if any(not (0 <= x <= 7) for x in v) or len(set(v)) != len(v):
+            raise ValueError(f"mr_levels must be distinct octree levels in 0..7, got {list(v)}")
+        return tuple(sorted(v))
 
 
 class AgentConfig(_Strict):
@@ -345,6 +397,9 @@ class AgentConfig(_Strict):
         default_factory=ViewGraphConfig, description="view position graph sampling and the camera's reach"
     )
     reward: RewardConfig = Field(default_factory=RewardConfig, description="rewards and costs of the POMDP")
+    motion: MotionConfig = Field(
+        default_factory=MotionConfig, description="the camera's translation and rotation speeds (Move costs)"
+    )
     planner: PlannerConfig = Field(
         default_factory=PlannerConfig, description="planner type and hyper-parameters (CreatePlanner may override)"
     )

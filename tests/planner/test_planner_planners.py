@@ -53,10 +53,15 @@ def _gt_agent(position, pose7, objects=("cup",)):
 
 
 def test_pouct_finds_when_belief_is_in_view():
+    # (deliberately changed: Find is legal only right after a detection, so the camera first
+    # observes; before, POUCT declared from the prior alone)
     start = np.array([0.8, -0.8, 1.2])
     agent = _gt_agent(BOOK, look_pose(start, BOOK))
-    assert true_detections(agent, {"cup": BOOK}, agent.camera_pose7), "scene: the cell must be visible"
+    dets = true_detections(agent, {"cup": BOOK}, agent.camera_pose7)
+    assert dets, "scene: the cell must be visible"
     agent.set_planner(PlannerConfig(num_sims=300))
+    assert not isinstance(agent.plan(), PlannedFind)  # nothing detected yet: look first
+    agent.update(agent.camera_pose7, dets)
     planned = agent.plan()
     assert isinstance(planned, PlannedFind)
     assert planned.object_ids == ["cup"]
@@ -114,18 +119,20 @@ def test_greedy_heads_for_the_highest_belief():
     assert found == ["cup"], [a.action.name for a in actions]
 
 
-def test_pouct_tree_is_reused_between_steps():
+def test_pouct_plans_each_step_on_a_fresh_tree_with_the_new_views():
+    # (deliberately changed: the tree used to be kept between steps; the look directions now
+    # follow the belief, so the old tree's states describe views the robot no longer has)
     agent = make_agent(_cfg(prior="uniform"))
-    agent.set_planner(PlannerConfig(num_sims=300))
+    agent.set_planner(PlannerConfig(num_sims=200))
     planned = agent.plan()
     assert isinstance(planned, PlannedMove)
-    child = agent.planner._pomdp_agent.tree[planned.action][agent.problem.observation(0)]
-    assert child is not None
-    agent.update(planned.camera_pose7, [], action=planned)  # nothing seen: small belief change
-    assert agent.planner._pomdp_agent.tree.children is child.children
-    # a Find that finds an object changes what matters: the tree is dropped
-    agent.update(planned.camera_pose7, [], objects_found=["cup"], action=planned)
-    assert agent.planner._pomdp_agent is None
+    first = agent.planner._searches[0].agent.tree
+    views_before = [list(v) for v in agent.problem.views]
+    agent.update(planned.camera_pose7, [], action=planned)
+    agent.plan()
+    tree = agent.planner._searches[0].agent.tree
+    assert tree is not first and tree.num_visits <= 200
+    assert [list(v) for v in agent.problem.views] != views_before
 
 
 def test_greedy_moves_straight_to_the_node_nearest_the_best_cell():

@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup sysdeps test demo bench proto lint clean
+.PHONY: setup sysdeps test demo bench proto lint mutants clean
 
 # open3d's wheel links libusb-1.0; install it when the loader cannot find it.
 sysdeps:
@@ -39,6 +39,14 @@ bench: setup
 # Regenerate genmos/proto/ from protos/ (the generated code is committed).
 proto: setup
 	$(PY) scripts/gen_proto.py
+
+# Mutation testing of genmos/octree, genmos/planner and genmos/server/convert.py (hours on
+# 2 cores; not part of `make test`). Report of survivors: out/mutants.txt; docs/testing.md.
+mutants: setup
+	$(PY) -m pip install -q -e '.[mutation]'
+	cd $(CURDIR) && $(VENV)/bin/mutmut run --max-children 2 || true
+	mkdir -p out && $(VENV)/bin/mutmut results > out/mutants.txt
+	@grep -c survived out/mutants.txt | xargs echo "surviving mutants:"
 
 lint: setup
 	$(VENV)/bin/ruff check genmos tests

@@ -99,6 +99,12 @@ def test_move_pose_sees_what_the_model_planned(rot):
         world = agent.cameras["cup"].in_frustum_grid(region, centres, m.camera_pose7)
         assert model.sum() > 0
         assert (model != world).sum() <= 1e-3 * model.sum() + 2, rot  # boundary rounding only
+        # the scalar test the POUCT models use agrees on the cells the node sees
+        vis = np.frombuffer(agent.problem.visibility[m.node_id], dtype=np.uint8).astype(bool)
+        flat = (keys[:, 0] * S + keys[:, 1]) * S + keys[:, 2]
+        scalar = np.array([agent.problem.in_view(m.node_id, view, 0, int(c)) for c in flat])
+        assert scalar.any()
+        assert (scalar != (world & vis)).sum() <= 1e-3 * model.sum() + 2, rot
         # the grid view of the pose the robot reports back is the model's view
         _, Rg = region.pose_world_to_grid(m.camera_pose7)
         np.testing.assert_allclose(Rg, view.matrix(), atol=1e-9)

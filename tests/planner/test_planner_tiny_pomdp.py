@@ -160,3 +160,16 @@ def test_look_again_when_only_the_current_node_sees_the_target():
     assert opt["look"] > opt["move"] + 3.0
     assert not action.is_find and action.node == 0 and action.look == 0
     _assert_value(values["move-0"][1], opt["look"], 20.0)
+
+
+def test_no_find_at_the_root_right_after_a_failed_find():
+    """Detected, but the last real action was a Find that found nothing: the root offers no Find
+    (the model cannot tell why it failed), so POUCT looks again or moves."""
+    p = _problem([NEAR_NODE0], [])
+    agent = _Planning(p, [NEAR_NODE0], detected=1)
+    p.root_find_blocked = True
+    action, values, _ = _plan(agent, num_sims=300)
+    assert "find" not in values and not action.is_find
+    p.root_find_blocked = False
+    action, values, _ = _plan(agent, num_sims=300)
+    assert action.is_find

@@ -254,3 +254,24 @@ def test_baseline_does_not_repeat_a_failed_find(name):
     agent.update(pose, dets, action=second)
     assert agent.last_detected == 1
     assert isinstance(agent.plan(), PlannedFind)
+
+
+# --- a graph whose nodes see no cell -----------------------------------------------------------
+
+
+@pytest.mark.xfail(strict=True, raises=TypeError, reason=(
+    "SearchAgent._node_blocks divides an int64 array in place when a node sees no cell "
+    "(np.bincount of an empty array is int64): UFuncTypeError in set_look_views, so PlanAction "
+    "answers INTERNAL (also tests/server/test_server_config_bounds.py::test_configs_at_the_bounds_are_usable)"))
+def test_plan_when_no_node_sees_any_cell():
+    """An 8 cm region and a camera whose near plane (0.2 m) is beyond every cell: every node's
+    visibility is empty; planning still answers (a Move, the agent module doc's fallback view)."""
+    cfg = {"search_region": {"octree_size": 8, "res": 0.01, "region_size": [0.08] * 3, "center": [0.0, 0.0, 1.0],
+                             "inflation": 0.0},
+           "objects": [{"id": "cup", "prior": {"type": "uniform"}}],
+           "view_graph": {"num_nodes": 3, "num_candidates": 30}, "seed": 0}
+    agent = make_agent(cfg, boxes=[((-1.0, -1.0, 0.0), (1.0, 1.0, 0.02))], pose=np.array([0, 0, 1.0, 0, 0, 0, 1.0]))
+    agent.set_planner(PlannerConfig(num_sims=20))
+    agent.prepare_planning()
+    assert all(not any(v) for v in agent.problem.visibility)
+    assert isinstance(agent.plan(), PlannedMove)

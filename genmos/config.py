@@ -13,6 +13,7 @@ import math
 import re
 from typing import Annotated, Literal
 
+import numpy as np
 import yaml
 from pydantic import (
     BaseModel,
@@ -124,6 +125,11 @@ class SearchRegionConfig(_Strict):
                 )
         return self
 
+    @model_validator(mode="after")
+    def _cube_covers(self) -> SearchRegionConfig:
+        check_cube_covers_region(self)
+        return self
+
     def contains(self, point: Vec3) -> bool:
         """True when ``point`` (world m) lies in a ground cell of the search space (needs ``center``)."""
         S, res = self.octree_size, self.res
@@ -144,11 +150,11 @@ class SearchRegionConfig(_Strict):
 
 
 class UniformPrior(_Strict):
-    type: Literal["uniform"] = "uniform"
+    type: Literal["uniform"] = Field("uniform", description="prior kind: uniform over the search space")
 
 
 class OccupancyPrior(_Strict):
-    type: Literal["occupancy"] = "occupancy"
+    type: Literal["occupancy"] = Field("occupancy", description="prior kind: more mass near occupied space (thesis)")
     level: Int = Field(2, ge=0, le=7, description="octree level whose occupied nodes get extra mass (thesis: 2)")
     weight: Float = Field(
         100.0, gt=0, le=WEIGHT_MAX, description="value factor of an occupied node: weight x (2^level)^3"
@@ -174,12 +180,12 @@ class PriorBox(_Strict):
 
 
 class BoxesPrior(_Strict):
-    type: Literal["boxes"] = "boxes"
+    type: Literal["boxes"] = Field("boxes", description="prior kind: weighted boxes")
     boxes: list[PriorBox] = Field(min_length=1, description="boxes with weights; cells outside get weight 1")
 
 
 class GroundtruthPrior(_Strict):
-    type: Literal["groundtruth"] = "groundtruth"
+    type: Literal["groundtruth"] = Field("groundtruth", description="prior kind: all mass at the true position (benchmarks only)")
     position: Vec3 = Field(description="true object position, world m (benchmarks only)")
 
     @field_validator("position")
@@ -271,8 +277,13 @@ class ViewGraphConfig(_Strict):
     resample_threshold: Float = Field(
         0.4, ge=0, le=1, description="resample when the belief mass covered by the nodes falls below this"
     )
-    reach_min: Vec3 | None = Field(None, description="reachable box min corner for the camera, world m")
-    reach_max: Vec3 | None = Field(None, description="reachable box max corner for the camera, world m")
+    reach_min: Vec3 | None = Field(
+        None, description="reachable box min corner for the camera, world m; null = the region's octree cube"
+    )
+    reach_max: Vec3 | None = Field(
+        None, description="reachable box max corner for the camera, world m; equal to reach_min on an axis = "
+        "a rail / fixed height"
+    )
 
     @model_validator(mode="after")
     def _check(self) -> ViewGraphConfig:
@@ -282,8 +293,11 @@ class ViewGraphConfig(_Strict):
         _point(self.reach_max, "reach_max")
         if (self.reach_min is None) != (self.reach_max is None):
             raise ValueError("give both reach_min and reach_max, or neither")
-        if self.reach_min is not None and any(a >= b for a, b in zip(self.reach_min, self.reach_max)):
-            raise ValueError("reach_min must be below reach_max on every axis")
+        if self.reach_min is not None and any(a > b for a, b in zip(self.reach_min, self.reach_max)):
+            raise ValueError(
+                f"reach_min {list(self.reach_min)} must not exceed reach_max {list(self.reach_max)} on any axis "
+                "(equal on an axis is a rail or a fixed height)"
+            )
         return self
 
 
@@ -372,15 +386,23 @@ class PlannerConfig(_Strict):
 class AgentConfig(_Strict):
     """Everything CreateAgent needs for one robot."""
 
-    search_region: SearchRegionConfig = Field(default_factory=SearchRegionConfig)
+    search_region: SearchRegionConfig = Field(
+        default_factory=SearchRegionConfig, description="the search region box and its octree"
+    )
     objects: list[ObjectConfig] = Field(min_length=1, description="target objects")
     detectors: dict[str, DetectorConfig] = Field(
         default_factory=dict, description="detector per object id; missing ids use the defaults"
     )
-    view_graph: ViewGraphConfig = Field(default_factory=ViewGraphConfig)
-    reward: RewardConfig = Field(default_factory=RewardConfig)
-    motion: MotionConfig = Field(default_factory=MotionConfig)
-    planner: PlannerConfig = Field(default_factory=PlannerConfig)
+    view_graph: ViewGraphConfig = Field(
+        default_factory=ViewGraphConfig, description="view position graph sampling and the camera's reach"
+    )
+    reward: RewardConfig = Field(default_factory=RewardConfig, description="rewards and costs of the POMDP")
+    motion: MotionConfig = Field(
+        default_factory=MotionConfig, description="the camera's translation and rotation speeds (Move costs)"
+    )
+    planner: PlannerConfig = Field(
+        default_factory=PlannerConfig, description="planner type and hyper-parameters (CreatePlanner may override)"
+    )
     seed: Int = Field(0, ge=0, le=2**63 - 1, description="seed of the agent's numpy Generator")
 
     @model_validator(mode="after")
@@ -392,6 +414,8 @@ class AgentConfig(_Strict):
         if unknown:
             raise ValueError(f"detectors name unknown object ids {shown(unknown)}")
         self.check_priors()
+        if self.search_region.center is not None:
+            check_reach_meets_region(self, self.search_region.center)
         return self
 
     def check_priors(self) -> None:
@@ -420,11 +444,71 @@ class AgentConfig(_Strict):
         return self.detectors.get(object_id, DetectorConfig())
 
 
+def _quat_matrix(q) -> np.ndarray:
+    x, y, z, w = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def check_cube_covers_region(sr: SearchRegionConfig) -> None:
+    """ValueError unless the octree cube (``octree_size`` x ``res`` per side) covers ``region_size``."""
+    cube = sr.octree_size * sr.res
+    need = max(sr.region_size)
+    if need <= cube * (1 + 1e-9):
+        return
+    res_min = need / sr.octree_size
+    size_min = 1 << max(1, math.ceil(math.log2(need / sr.res - 1e-9)))
+    fix = [f"raise res to >= {res_min:.4g}"]
+    if size_min <= 128:
+        fix.append(f"raise octree_size to {size_min}")
+    fix.append(f"shrink region_size to at most {cube:.4g} m per side")
+    raise ValueError(
+        f"the octree cube (octree_size {sr.octree_size} x res {sr.res:g} = {cube:.4g} m per side) "
+        f"is smaller than region_size {list(sr.region_size)} m; the cells outside the cube would silently be "
+        f"cut from the search space. {', or '.join(fix)}"
+    )
+
+
+def check_reach_meets_region(config: AgentConfig, center) -> None:
+    """ValueError unless the view graph's reach box meets the search region box centred at ``center``.
+
+    Exact separating-axis test between the world-aligned reach box (possibly flat) and the region
+    box (rotated by ``search_region.rotation``). No reach box: nothing to check.
+    """
+    vg, sr = config.view_graph, config.search_region
+    if vg.reach_min is None:
+        return
+    lo, hi = np.asarray(vg.reach_min, float), np.asarray(vg.reach_max, float)
+    a_c, a_h = (lo + hi) / 2, (hi - lo) / 2
+    R = _quat_matrix(sr.rotation)
+    b_c, b_h = np.asarray(center, float), np.asarray(sr.region_size, float) / 2
+    axes = [np.eye(3)[i] for i in range(3)] + [R[:, i] for i in range(3)]
+    axes += [np.cross(np.eye(3)[i], R[:, j]) for i in range(3) for j in range(3)]
+    d = b_c - a_c
+    for ax in axes:
+        if np.linalg.norm(ax) < 1e-9:
+            continue
+        ra = float(np.abs(ax) @ a_h)
+        rb = float(np.abs(R.T @ ax) @ b_h)
+        if abs(float(d @ ax)) > ra + rb + 1e-9:
+            b_lo, b_hi = b_c - np.abs(R) @ b_h, b_c + np.abs(R) @ b_h
+            raise ValueError(
+                f"view_graph.reach_min / reach_max: the reach box {list(vg.reach_min)} to {list(vg.reach_max)} does not meet the search "
+                f"region (center {[round(float(c), 4) for c in b_c]}, size {list(sr.region_size)}, spanning "
+                f"{np.round(b_lo, 4).tolist()} to {np.round(b_hi, 4).tolist()}): no view position would be "
+                "inside the region. Move reach_min / reach_max to where the camera can go inside the region, "
+                "or move / grow the region (search_region.center, region_size)"
+            )
+
+
 def _format_error(err: ValidationError) -> str:
     parts = []
     for e in err.errors():
         key = ".".join(str(p) for p in e["loc"]) or "<root>"
-        msg = e["msg"]
+        msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
         elif e["type"].endswith("_type"):  # strict types: say what was given

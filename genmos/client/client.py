@@ -1,6 +1,10 @@
 """``GenMOSClient``: one snake_case method per GenMOS RPC, numpy in, plain dataclasses out.
 
-World frame everywhere (meters, z up, quaternions x, y, z, w). Every call has
+World frame everywhere (meters, z up, quaternions x, y, z, w; a pose argument is
+anything :meth:`genmos.client.types.Pose.of` reads). The server's warnings
+(likely frame / unit / reach mistakes) are logged at WARNING on the
+``genmos.client`` logger (a repeat of the same warning for the same robot
+only at DEBUG) and returned in the results. Every call has
 a deadline (``timeout`` s by default, ``plan_timeout`` for PlanAction) and
 raises :mod:`genmos.client.errors` exceptions (retryable vs persistent).
 Calls that are safe to repeat (the two queries, and UpdateSearchRegion /
@@ -17,6 +21,7 @@ This module imports only grpc, numpy, ``genmos.proto`` and ``genmos.client``.
 
 from __future__ import annotations
 
+import logging
 import os
 import time
 import uuid
@@ -47,6 +52,8 @@ from genmos.proto.v1 import (
     observation_pb2,
 )
 
+log = logging.getLogger("genmos.client")
+
 DEFAULT_MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 TOKEN_ENV = "GENMOS_TOKEN"
 TOKEN_FILE_ENV = "GENMOS_TOKEN_FILE"
@@ -75,13 +82,9 @@ def _state_name(v: int) -> str:
 
 
 # --- numpy / dataclass -> wire ------------------------------------------------------------------
-def _pose_pb(pose: Pose | Sequence[float] | np.ndarray) -> geometry_pb2.Pose:
-    if isinstance(pose, Pose):
-        p = pose.as_array()
-    else:
-        p = np.asarray(pose, dtype=np.float64).reshape(-1)
-        if p.shape != (7,):
-            raise ValueError(f"a pose is a Pose or 7 numbers [x, y, z, qx, qy, qz, qw], got shape {p.shape}")
+def _pose_pb(pose) -> geometry_pb2.Pose:
+    """Wire pose from anything :meth:`Pose.of` reads (Pose, (position, quaternion), 7 numbers, ROS style)."""
+    p = Pose.of(pose).as_array()
     return geometry_pb2.Pose(
         position=geometry_pb2.Vec3(x=p[0], y=p[1], z=p[2]),
         orientation=geometry_pb2.Quaternion(x=p[3], y=p[4], z=p[5], w=p[6]),
@@ -126,19 +129,36 @@ def _stats(s: action_pb2.PlanStats) -> dict:
     }
 
 
-def action_from_pb(resp: action_pb2.PlanActionResponse) -> Action:
+def _warnings(rpc: str, robot_id: str, warnings, seen: set | None = None) -> tuple[str, ...]:
+    """The response's warnings, each logged at WARNING on ``genmos.client`` (with ``seen``, a
+    warning already logged for this robot is logged again only at DEBUG)."""
+    out = tuple(warnings)
+    for w in out:
+        level = logging.WARNING
+        if seen is not None:
+            level = logging.DEBUG if (robot_id, w) in seen else logging.WARNING
+            if len(seen) >= 4096:  # bounded: a long run's varying texts are logged again
+                seen.clear()
+            seen.add((robot_id, w))
+        log.log(level, "%s %s: %s", rpc, robot_id, w)
+    return out
+
+
+def action_from_pb(resp: action_pb2.PlanActionResponse, robot_id: str = "", seen: set | None = None) -> Action:
     a = resp.action
     kind = a.WhichOneof("kind")
     stats = _stats(resp.stats)
+    warnings = _warnings("PlanAction", robot_id, resp.warnings, seen)
     if kind == "move_viewpoint":
         m = a.move_viewpoint
         return MoveViewpoint(
             action_id=a.action_id, goal=_pose_from_pb(m.goal), node_id=m.node_id,
-            expected_cost=m.expected_cost, stats=stats,
+            expected_cost=m.expected_cost, stats=stats, warnings=warnings,
         )
     if kind == "find":
         locs = {loc.object_id: (loc.position.x, loc.position.y, loc.position.z) for loc in a.find.locations}
-        return Find(action_id=a.action_id, object_ids=tuple(a.find.object_ids), locations=locs, stats=stats)
+        return Find(action_id=a.action_id, object_ids=tuple(a.find.object_ids), locations=locs, stats=stats,
+                    warnings=warnings)
     raise GenMOSClientError(grpc.StatusCode.INTERNAL, "PlanAction returned an action with no kind", "PlanAction")
 
 
@@ -249,6 +269,7 @@ class GenMOSClient:
         self._metadata = (("authorization", f"Bearer {token}"),) if token else ()
         channel = grpc.intercept_channel(self._channel, *interceptors) if interceptors else self._channel
         self._stub = genmos_service_pb2_grpc.GenMOSStub(channel)
+        self._logged: set[tuple[str, str]] = set()  # (robot_id, warning) already logged at WARNING
 
     # --- plumbing ------------------------------------------------------------------------
     def _call(self, method: str, request, timeout: float | None):
@@ -298,7 +319,7 @@ class GenMOSClient:
         self,
         robot_id: str,
         cloud: np.ndarray,
-        camera_pose: Pose | Sequence[float] | None = None,
+        camera_pose: Pose | Sequence | None = None,
         region_center: Sequence[float] | None = None,
         timeout: float | None = None,
         request_id: str | None = None,
@@ -315,12 +336,16 @@ class GenMOSClient:
             c = [float(x) for x in region_center]
             req.region_center.CopyFrom(geometry_pb2.Vec3(x=c[0], y=c[1], z=c[2]))
         resp = self._call("UpdateSearchRegion", req, timeout)
-        return RegionUpdate(state=_state_name(resp.state), created=resp.created, num_points=resp.num_points)
+        return RegionUpdate(
+            state=_state_name(resp.state), created=resp.created, num_points=resp.num_points,
+            num_points_inside=resp.num_points_inside,
+            warnings=_warnings("UpdateSearchRegion", robot_id, resp.warnings, self._logged),
+        )
 
     def process_observation(
         self,
         robot_id: str,
-        camera_pose: Pose | Sequence[float],
+        camera_pose: Pose | Sequence,
         detections: Iterable[Detection] = (),
         objects_found: Iterable[str] = (),
         action_id: str | None = None,
@@ -354,6 +379,7 @@ class GenMOSClient:
             num_labeled={o.object_id: o.num_labeled for o in resp.objects},
             fov_voxels=fov,
             fov_edge_m=resp.fov_voxels.edge_m if fov is not None else 0.0,
+            warnings=_warnings("ProcessObservation", robot_id, resp.warnings, self._logged),
         )
 
     def create_planner(self, robot_id: str, type: str | None = None, timeout: float | None = None, **params) -> str:
@@ -390,7 +416,7 @@ class GenMOSClient:
             "PlanAction", action_pb2.PlanActionRequest(robot_id=robot_id),
             self.plan_timeout if timeout is None else timeout,
         )
-        return action_from_pb(resp)
+        return action_from_pb(resp, robot_id, self._logged)
 
     def listen_server(self, robot_id: str, timeout: float | None = None) -> ServerEventStream:
         """ListenServer: a stream of ServerEvent until the agent is deleted or ``cancel()``.

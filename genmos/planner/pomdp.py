@@ -229,6 +229,7 @@ class SearchProblem:
     a list of Views at node n, ``masses[n][k][j]`` the belief mass of object j
     that view (n, k) sees (the heuristic rollout's weights). Without it each
     node has one view along grid +x.
+    ``unreachable``: nodes no Move leads to (aborted moves; the planners skip them).
     """
 
     level = 0
@@ -246,6 +247,7 @@ class SearchProblem:
         find_facing_tol_deg: float | None = None,
         motion: MotionConfig | None = None,
         move_to: str = "all",
+        unreachable: Sequence[int] = (),
     ):
         if octree_size & (octree_size - 1) or octree_size < 2:
             raise ValueError(f"octree_size must be a power of two, got {octree_size}")
@@ -274,6 +276,7 @@ class SearchProblem:
         self.root_node = 0  # the robot's node at the root
         self.root_find_blocked = False  # the last real action was a Find that found nothing
         self.find_needs_detection = True
+        self.unreachable = frozenset(int(n) for n in unreachable)  # nodes a move to is not offered
         self._obs = {}
         self._views = {}
         plus_x = View.toward(1.0, 0.0, 0.0)
@@ -291,6 +294,7 @@ class SearchProblem:
         self.actions = []
         for n in range(self.num_nodes):
             targets = self.neighbors[n] if self.move_to == "neighbors" else [m for m in range(self.num_nodes) if m != n]
+            targets = [m for m in targets if m not in self.unreachable]
             self.actions.append([FIND] + self.moves[n] + [self.moves[m][0] for m in targets])
         self.moves_only = [acts[1:] for acts in self.actions]
         self.all_actions = [FIND] + [a for node in self.moves for a in node]

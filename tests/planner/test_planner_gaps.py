@@ -259,13 +259,10 @@ def test_baseline_does_not_repeat_a_failed_find(name):
 # --- a graph whose nodes see no cell -----------------------------------------------------------
 
 
-@pytest.mark.xfail(strict=True, raises=TypeError, reason=(
-    "SearchAgent._node_blocks divides an int64 array in place when a node sees no cell "
-    "(np.bincount of an empty array is int64): UFuncTypeError in set_look_views, so PlanAction "
-    "answers INTERNAL (also tests/server/test_server_config_bounds.py::test_configs_at_the_bounds_are_usable)"))
 def test_plan_when_no_node_sees_any_cell():
     """An 8 cm region and a camera whose near plane (0.2 m) is beyond every cell: every node's
-    visibility is empty; planning still answers (a Move, the agent module doc's fallback view)."""
+    visibility is empty; planning still answers (a Move, the agent module doc's fallback view).
+    (Before issue 9's fix, ``SearchAgent._node_blocks`` raised UFuncTypeError here.)"""
     cfg = {"search_region": {"octree_size": 8, "res": 0.01, "region_size": [0.08] * 3, "center": [0.0, 0.0, 1.0],
                              "inflation": 0.0},
            "objects": [{"id": "cup", "prior": {"type": "uniform"}}],

@@ -24,6 +24,7 @@ from pydantic import (
     field_validator,
     model_validator,
 )
+from scipy.spatial.transform import Rotation
 
 from genmos.errors import InvalidConfigError
 from genmos.ids import check_id, one_line, shown
@@ -444,13 +445,6 @@ class AgentConfig(_Strict):
         return self.detectors.get(object_id, DetectorConfig())
 
 
-def _quat_matrix(q) -> np.ndarray:
-    x, y, z, w = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 def check_cube_covers_region(sr: SearchRegionConfig) -> None:
@@ -483,7 +477,7 @@ def check_reach_meets_region(config: AgentConfig, center) -> None:
         return
     lo, hi = np.asarray(vg.reach_min, float), np.asarray(vg.reach_max, float)
     a_c, a_h = (lo + hi) / 2, (hi - lo) / 2
-    R = _quat_matrix(sr.rotation)
+    R = Rotation.from_quat(sr.rotation).as_matrix()
     b_c, b_h = np.asarray(center, float), np.asarray(sr.region_size, float) / 2
     axes = [np.eye(3)[i] for i in range(3)] + [R[:, i] for i in range(3)]
     axes += [np.cross(np.eye(3)[i], R[:, j]) for i in range(3) for j in range(3)]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from genmos.client.client import GenMOSClient
@@ -75,3 +77,13 @@ def assert_same(a, b) -> None:
     if hidden_a is not None:
         assert np.array_equal(hidden_a[0], hidden_b[0]), "occupancy changed"
         assert hidden_a[1:] == hidden_b[1:], "occupancy version, config, planner or action in flight changed"
+
+
+def wait_until(pred, timeout: float = 20.0) -> bool:
+    """Poll ``pred`` every 20 ms until it holds (True) or ``timeout`` s pass (False)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return False

@@ -8,12 +8,11 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import grpc
 import pytest
-from server_scene import SMALL_YAML, START, assert_same, scene_cloud, snapshot
+from server_scene import SMALL_YAML, START, assert_same, scene_cloud, snapshot, wait_until
 
 from genmos.client import errors as CE
 from genmos.client.client import GenMOSClient
@@ -26,12 +25,7 @@ LONG_PLAN_YAML = SMALL_YAML.replace("{type: pouct, num_sims: 30, max_depth: 4}",
 
 
 def _wait(pred, timeout=30.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return False
+    return wait_until(pred, timeout)
 
 
 def _held(lock) -> bool:

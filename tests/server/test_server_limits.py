@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import logging
 import threading
-import time
 
 import grpc
 import pytest
 from grpc_health.v1 import health_pb2, health_pb2_grpc
-from server_scene import SMALL_YAML, START, assert_same, scene_cloud, snapshot
+from server_scene import SMALL_YAML, START, assert_same, scene_cloud, snapshot, wait_until
 
 from genmos.client import errors as CE
 from genmos.client.client import GenMOSClient
@@ -22,12 +21,7 @@ from genmos.server.limits import MiB, ServerLimits, estimate_agent_bytes
 
 
 def _wait(pred, timeout=20.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return False
+    return wait_until(pred, timeout)
 
 
 def _yaml(octree: int, n_objects: int, planner: str = "{num_sims: 20, max_depth: 3}") -> str:

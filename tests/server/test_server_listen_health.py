@@ -8,7 +8,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import grpc
@@ -17,7 +16,7 @@ from grpc_health.v1 import health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha.proto_reflection_descriptor_database import (
     ProtoReflectionDescriptorDatabase,
 )
-from server_scene import SMALL_YAML, START, scene_cloud
+from server_scene import SMALL_YAML, START, scene_cloud, wait_until
 
 from genmos.client.client import GenMOSClient
 from genmos.client.errors import NotFoundError, ResourceExhaustedError, UnavailableError
@@ -26,12 +25,7 @@ from genmos.server.limits import ServerLimits
 
 
 def _wait(pred, timeout=10.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return False
+    return wait_until(pred, timeout)
 
 
 def test_listen_events_and_region_request(server, client):

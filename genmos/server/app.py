@@ -32,6 +32,7 @@ from genmos.server.auth import (
     is_loopback,
     server_credentials,
 )
+from genmos.server.backends import BACKENDS, DEFAULT_AGENT_WORKERS, AgentHost, make_host
 from genmos.server.interceptors import RpcInterceptor
 from genmos.server.limits import LimitsInterceptor, ServerLimits
 from genmos.server.registry import AgentRegistry
@@ -65,6 +66,10 @@ class ServerSettings:
     reflection: bool = False  # serve reflection off loopback too (always on loopback)
     limits: ServerLimits = field(default_factory=ServerLimits)
     state_dir: str | None = None  # agent checkpoints (genmos.server.checkpoint); None = in memory only
+    backend: str = "inline"  # where agents live: inline | processes | ray (genmos.server.backends)
+    agent_workers: int = DEFAULT_AGENT_WORKERS  # processes backend: at most this many worker processes
+    ray_address: str | None = None  # ray backend: the cluster to join (None: start a local Ray)
+    ray_num_cpus: int | None = None  # ray backend, local Ray: CPUs it may use (None: all)
     record_dir: str | None = None  # write one Rerun recording per agent here (genmos.record)
     view_url: str | None = None  # stream the recordings to the Rerun viewer at this gRPC URL
 
@@ -78,6 +83,16 @@ class ServerSettings:
             raise ServerConfigError("--tls-client-ca needs --tls-cert and --tls-key")
         if not (self.grace_s >= 0 and self.listen_poll_s > 0 and self.max_message_bytes > 0):
             raise ServerConfigError("grace_s must be >= 0, listen_poll_s and max_message_bytes > 0")
+        if self.backend not in BACKENDS:
+            raise ServerConfigError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
+        if not (isinstance(self.agent_workers, int) and self.agent_workers >= 1):
+            raise ServerConfigError(f"agent_workers must be >= 1, got {self.agent_workers!r}")
+        if self.backend != "inline" and (self.record_dir is not None or self.view_url is not None):
+            raise ServerConfigError(
+                "--record and --view read the agents in the server process: add --backend inline"
+            )
+        if self.ray_address is not None and self.backend != "ray":
+            raise ServerConfigError("--ray-address needs --backend ray")
         problem = exposure_problem(self.host, self.tls_cert is not None, self.auth_tokens is not None, self.insecure)
         if problem:
             raise ServerConfigError(problem)
@@ -93,6 +108,7 @@ class GenMOSServer:
     def __init__(self, grpc_server: grpc.Server, servicer: GenMOSServicer, health_servicer, settings, stopping):
         self.grpc_server = grpc_server
         self.servicer = servicer
+        self.host: AgentHost = servicer.host  # where the agents live (genmos.server.backends)
         self.registry = servicer.registry
         self.gate = self.registry.gate
         self.health = health_servicer
@@ -114,6 +130,7 @@ class GenMOSServer:
         self.registry.wake_streams()
         self.grpc_server.stop(self.settings.grace_s if grace is None else grace).wait()
         self.registry.reset()
+        self.host.close()
         self.recorder.close()
 
     def wait_for_termination(self, timeout: float | None = None) -> bool:
@@ -161,20 +178,22 @@ def warm_up() -> bool:
     return True
 
 
-def _make_servicer(settings: ServerSettings, registry: AgentRegistry, stopping, recorder) -> GenMOSServicer:
+def _make_servicer(settings: ServerSettings, registry: AgentRegistry, stopping, recorder,
+                   host: AgentHost) -> GenMOSServicer:
     """The plain servicer, or with ``state_dir`` the checkpointing one after restoring the agents there."""
     if settings.state_dir is None:
-        return GenMOSServicer(registry, listen_poll_s=settings.listen_poll_s, stopping=stopping, recorder=recorder)
+        return GenMOSServicer(registry, listen_poll_s=settings.listen_poll_s, stopping=stopping, recorder=recorder,
+                              host=host)
     from genmos.server.checkpoint import CheckpointingServicer, CheckpointStore
 
     try:
         store = CheckpointStore(settings.state_dir)
     except OSError as e:
         raise ServerConfigError(f"--state-dir {settings.state_dir}: {e.strerror or e}") from None
-    n = store.restore_into(registry)
+    n = store.restore_into(registry, host)
     log.info("state dir %s: %d agent(s) restored", settings.state_dir, n)
     return CheckpointingServicer(store, registry, listen_poll_s=settings.listen_poll_s, stopping=stopping,
-                                 recorder=recorder)
+                                 recorder=recorder, host=host)
 
 
 def create_server(settings: ServerSettings | None = None, ready: bool = True) -> tuple[GenMOSServer, int]:
@@ -215,7 +234,12 @@ def create_server(settings: ServerSettings | None = None, ready: bool = True) ->
         recorder = Recorder(settings.record_dir, settings.view_url)
         log.info("recording every agent%s%s", f" into {settings.record_dir}" if settings.record_dir else "",
                  f", streaming to {settings.view_url}" if settings.view_url else "")
-    servicer = _make_servicer(settings, registry, stopping, recorder)
+    host = make_host(settings.backend, settings.agent_workers, settings.ray_address, settings.ray_num_cpus)
+    try:
+        servicer = _make_servicer(settings, registry, stopping, recorder, host)
+    except BaseException:
+        host.close()
+        raise
     genmos_service_pb2_grpc.add_GenMOSServicer_to_server(servicer, server)
     health_servicer = health.HealthServicer(
         experimental_non_blocking=True,

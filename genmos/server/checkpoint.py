@@ -16,31 +16,31 @@ found ids, view graph, numpy generator state, proven-visible cells, counters).
 Not stored: the planner's search tree and the visibility/ray-casting caches, which
 are derived data; a restored agent rebuilds its planner from its config (a fresh
 tree, as after ``planner.reset()``), drawing the planner's generators from the
-restored agent generator.
+restored agent generator. The agent part is made and read where the agent lives
+(``genmos.server.agent_state``, run by the agent's handle: in a worker process with
+the processes and ray backends); only its bytes reach this module.
 """
 
 from __future__ import annotations
 
 import base64
-import copy
-import dataclasses
 import hashlib
-import io
 import json
 import logging
 import os
-import pickle
 import struct
 import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import ClassVar
 
-from genmos.config import AgentConfig, PlannerConfig
+from genmos.config import AgentConfig
 from genmos.errors import UnknownAgentError
 from genmos.proto.v1 import action_pb2, agent_pb2, observation_pb2
-from genmos.server.registry import AgentEntry, AgentRegistry, AgentState, InFlight
+from genmos.server.agent_state import AgentUnpickler, planned_from_sections
+from genmos.server.backends import AgentHost, InlineHost
+from genmos.server.errors import WorkerLostError
+from genmos.server.registry import AgentEntry, AgentRegistry, AgentState, EventType, InFlight
 from genmos.server.servicer import GenMOSServicer
 
 log = logging.getLogger("genmos.server.checkpoint")
@@ -57,37 +57,11 @@ _REPLY_TYPES = {
     for name, cls in vars(mod).items()
     if name.endswith("Response") and hasattr(cls, "DESCRIPTOR")
 }
-# agent attributes kept out of the pickled remainder (stored otherwise, or derived)
-_NOT_PICKLED = ("planner", "problem", "config", "reward", "_planner_config", "beliefs", "_vis_cache")
+_AgentUnpickler = AgentUnpickler  # the loader of the agent section (genmos.server.agent_state)
 
 
 class CheckpointError(ValueError):
     """A file that is not a readable checkpoint of this format; the message says why."""
-
-
-class _AgentUnpickler(pickle.Unpickler):
-    """Loads only the classes a search agent's state is made of (no arbitrary callables)."""
-
-    _ALLOWED: ClassVar[frozenset] = frozenset({
-        ("builtins", "set"), ("builtins", "frozenset"), ("builtins", "bytearray"), ("builtins", "complex"),
-        ("numpy", "dtype"), ("numpy", "ndarray"), ("numpy._core.numeric", "_frombuffer"),
-        ("numpy.core.numeric", "_frombuffer"), ("numpy._core.multiarray", "_reconstruct"),
-        ("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "scalar"),
-        ("numpy.core.multiarray", "scalar"),
-        ("numpy.random._pickle", "__bit_generator_ctor"), ("numpy.random._pickle", "__generator_ctor"),
-        ("numpy.random._pcg64", "PCG64"), ("numpy.random.bit_generator", "SeedSequence"),
-        ("numpy.random.bit_generator", "__pyx_unpickle_SeedSequence"),
-    })
-    _PACKAGES = ("genmos.octree.", "genmos.planner.")
-
-    def find_class(self, module, name):
-        if (module, name) in self._ALLOWED:
-            return super().find_class(module, name)
-        if module.startswith(self._PACKAGES):
-            obj = super().find_class(module, name)
-            if isinstance(obj, type):
-                return obj
-        raise pickle.UnpicklingError(f"checkpoint names {module}.{name}, which an agent state never holds")
 
 
 def checkpoint_path(state_dir: Path, robot_id: str) -> Path:
@@ -121,21 +95,11 @@ def encode(entry: AgentEntry) -> bytes:
         "agent": None,
     }
     if agent is not None:
-        for oid, belief in agent.beliefs.items():
-            add("belief:" + oid, belief.to_bytes())
-        state = {k: v for k, v in agent.__dict__.items() if k not in _NOT_PICKLED}
-        occupancy = copy.copy(agent.occupancy)
-        occupancy._cache = {}  # derived (solid/inflated grids, the ray-casting scene)
-        state["occupancy"] = occupancy
-        planned = entry.in_flight.planned if entry.in_flight else None
-        if planned is not None:
-            planned = dataclasses.replace(planned, action=None)  # the tree's action object is derived
-        add("agent", pickle.dumps({"state": state, "planned": planned}, protocol=5))
-        header["agent"] = {
-            "config": agent.config.model_dump(mode="json"),
-            "planner": None if agent._planner_config is None else agent._planner_config.model_dump(mode="json"),
-            "objects": list(agent.beliefs),
-        }
+        meta, parts = agent.snapshot(entry.in_flight.planned if entry.in_flight else None)
+        for oid in meta["objects"]:
+            add("belief:" + oid, parts["belief:" + oid])
+        add("agent", parts["agent"])
+        header["agent"] = meta
     body = b"".join(sections)
     header["sections"] = layout
     header["body_sha256"] = hashlib.sha256(body).hexdigest()
@@ -148,8 +112,9 @@ def _counter_value(entry: AgentEntry) -> int:
     return int(repr(entry._counter)[len("count("):-1]) - 1
 
 
-def decode(data: bytes) -> AgentEntry:
-    """An AgentEntry from checkpoint bytes; CheckpointError when they are not a valid checkpoint."""
+def decode(data: bytes, host: AgentHost | None = None) -> AgentEntry:
+    """An AgentEntry from checkpoint bytes, its agent rebuilt by ``host`` (default: in this process);
+    CheckpointError when they are not a valid checkpoint."""
     n = len(MAGIC) + _PREFIX.size
     if len(data) < n or data[: len(MAGIC)] != MAGIC:
         raise CheckpointError("not a GenMOS checkpoint (bad magic)")
@@ -164,14 +129,14 @@ def decode(data: bytes) -> AgentEntry:
     if hashlib.sha256(body).hexdigest() != header.get("body_sha256"):
         raise CheckpointError("body checksum mismatch (truncated or corrupt)")
     try:
-        return _entry_from(header, body)
-    except CheckpointError:
+        return _entry_from(header, body, host or InlineHost())
+    except (CheckpointError, WorkerLostError):
         raise
     except Exception as e:  # noqa: BLE001 - any decoding problem makes the file unusable
         raise CheckpointError(f"{type(e).__name__}: {e}") from None
 
 
-def _entry_from(header: dict, body: bytes) -> AgentEntry:
+def _entry_from(header: dict, body: bytes, host: AgentHost) -> AgentEntry:
     import itertools
 
     def section(name: str) -> bytes:
@@ -187,34 +152,17 @@ def _entry_from(header: dict, body: bytes) -> AgentEntry:
         entry.replays.store(rid, bytes.fromhex(fp), cls.FromString(base64.b64decode(reply)))
     planned = None
     if header["agent"] is not None:
-        entry.agent, planned = _agent_from(header["agent"], section)
+        meta = header["agent"]
+        parts = {name: section(name) for name in ["agent", *("belief:" + oid for oid in meta["objects"])]}
+        if header["in_flight"] is not None:
+            planned = planned_from_sections(parts)
+        entry.agent = host.restore(entry.robot_id, meta, parts)
     if header["in_flight"] is not None:
         if planned is None:
             raise CheckpointError("an action is in flight but its planned action is missing")
         entry.in_flight = InFlight(action_id=header["in_flight"], planned=planned)
     entry._state = AgentState[header["state"]]
     return entry
-
-
-def _agent_from(meta: dict, section):
-    from genmos.octree.belief import OctreeBelief
-    from genmos.planner.agent import SearchAgent
-    from genmos.planner.planners import make_planner
-
-    saved = _AgentUnpickler(io.BytesIO(section("agent"))).load()
-    agent = SearchAgent.__new__(SearchAgent)
-    agent.__dict__.update(saved["state"])
-    agent.config = AgentConfig.model_validate(meta["config"])
-    agent.reward = agent.config.reward
-    agent.beliefs = {oid: OctreeBelief.from_bytes(section("belief:" + oid)) for oid in meta["objects"]}
-    agent._vis_cache = {}
-    agent.problem = None
-    agent.planner = None
-    agent._planner_config = None
-    if meta["planner"] is not None:
-        agent._planner_config = PlannerConfig.model_validate(meta["planner"])
-        agent.planner = make_planner(agent._planner_config, agent.rng)
-    return agent, saved["planned"]
 
 
 # --- the store -------------------------------------------------------------------------
@@ -229,6 +177,8 @@ class CheckpointStore:
 
     def save(self, entry: AgentEntry) -> None:
         """Write ``entry`` atomically (caller holds ``entry.lock``); a deleted entry is not written."""
+        if entry.deleted:
+            return
         data = encode(entry)
         with self._lock:
             if entry.deleted:
@@ -265,42 +215,60 @@ class CheckpointStore:
         finally:
             os.close(fd)
 
-    def load_all(self) -> list[AgentEntry]:
-        """Every readable checkpoint of the directory; each unreadable one is logged and skipped."""
+    def load(self, robot_id: str, host: AgentHost | None = None) -> AgentEntry:
+        """The checkpoint of ``robot_id``, its agent rebuilt by ``host``; OSError / CheckpointError."""
+        entry = decode(checkpoint_path(self.dir, robot_id).read_bytes(), host)
+        if entry.robot_id != robot_id:
+            _release(entry)
+            raise CheckpointError(f"holds robot_id {entry.robot_id!r}, not {robot_id!r}")
+        return entry
+
+    def load_all(self, host: AgentHost | None = None) -> list[AgentEntry]:
+        """Every readable checkpoint of the directory, agents rebuilt by ``host`` (default: in this
+        process); each unreadable one is logged and skipped."""
         entries = []
         for tmp in self.dir.glob(".tmp-*" + SUFFIX):  # a write that never reached its rename
             tmp.unlink(missing_ok=True)
         for path in sorted(self.dir.glob("*" + SUFFIX)):
             try:
-                entry = decode(path.read_bytes())
+                entry = decode(path.read_bytes(), host)
                 if checkpoint_path(self.dir, entry.robot_id) != path:
+                    _release(entry)
                     raise CheckpointError(f"holds robot_id {entry.robot_id!r}, which belongs in another file")
-            except (OSError, CheckpointError) as e:
+            except (OSError, CheckpointError, WorkerLostError) as e:
                 log.warning("skipping checkpoint %s: %s", path.name, e)
                 continue
             entries.append(entry)
         return entries
 
-    def restore_into(self, registry: AgentRegistry) -> int:
+    def restore_into(self, registry: AgentRegistry, host: AgentHost | None = None) -> int:
         """Add every readable checkpoint's agent to ``registry``; returns how many were restored."""
         n = 0
-        for entry in self.load_all():
+        for entry in self.load_all(host):
             try:
                 registry.adopt(entry)
             except Exception as e:  # noqa: BLE001 - a limit or duplicate: skip this agent, keep starting
                 log.warning("not restoring agent %s: %s", entry.robot_id, e)
+                _release(entry)
                 continue
             log.info("restored agent %s (%s)", entry.robot_id, entry.state.name)
             n += 1
         return n
 
 
+def _release(entry: AgentEntry) -> None:
+    if entry.agent is not None:
+        entry.agent.close()
+
+
 class CheckpointingServicer(GenMOSServicer):
-    """GenMOSServicer that writes an agent's checkpoint after each change, before the reply."""
+    """GenMOSServicer that writes an agent's checkpoint after each change, before the reply, and
+    restores an agent whose worker died from its checkpoint."""
 
     def __init__(self, store: CheckpointStore, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self.store = store
+        self.restores = 0  # agents restored after their worker died
 
     def _saved(self, robot_id: str, reply):
         try:
@@ -308,8 +276,39 @@ class CheckpointingServicer(GenMOSServicer):
         except UnknownAgentError:  # deleted meanwhile: nothing to keep
             return reply
         with entry.lock:
-            self.store.save(entry)
+            try:
+                self.store.save(entry)
+            except WorkerLostError as e:  # the worker died before the change was written: not acknowledged
+                self._recover(entry, e)
         return reply
+
+    def _recover(self, entry: AgentEntry, error: WorkerLostError) -> None:
+        """Rebuild ``entry`` (lifecycle state, action in flight, replay log, agent in a new worker)
+        from its checkpoint (caller holds ``entry.lock``), then raise WorkerLostError: the call is
+        not applied and the robot retries. Without a readable checkpoint the agent is lost."""
+        why = str(error)
+        try:
+            saved = self.store.load(entry.robot_id, self.host)
+        except (OSError, CheckpointError, WorkerLostError) as e:
+            msg = (f"{why}; the agent is lost: its checkpoint could not be restored ({e}). "
+                   "Create the agent again (CreateAgent)")
+            log.error("%s", msg)
+            self.registry.lose(entry.robot_id, msg)
+            raise UnknownAgentError(msg) from None
+        if entry.agent is not None:
+            entry.agent.close()
+        entry.config, entry.est_bytes, entry.replays = saved.config, saved.est_bytes, saved.replays
+        entry.in_flight, entry._counter, entry.agent = saved.in_flight, saved._counter, saved.agent
+        changed = entry.state is not saved.state
+        entry._state = saved.state
+        if changed:
+            entry.publish(EventType.STATUS, f"state {saved.state.name} (restored from its checkpoint)")
+        self.restores += 1
+        log.warning("%s; restored agent %s from its checkpoint (%s)", why, entry.robot_id, saved.state.name)
+        raise WorkerLostError(
+            f"{why}; the agent was restored from its last checkpoint (state {saved.state.name}, "
+            f"action in flight: {saved.in_flight.action_id if saved.in_flight else 'none'}): retry the call"
+        )
 
     def CreateAgent(self, request, context):
         return self._saved(request.robot_id, super().CreateAgent(request, context))

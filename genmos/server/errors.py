@@ -36,6 +36,10 @@ class ServerStoppingError(ServerError):
     """The server is stopping: retry against the restarted server."""
 
 
+class WorkerLostError(ServerError):
+    """The worker process hosting the agent died; retry (the agent is restored from its checkpoint)."""
+
+
 class DeadlinePassedError(ServerError):
     """The client's deadline passed (or it cancelled) before the change was committed: nothing applied."""
 
@@ -50,6 +54,7 @@ STATUS_OF: dict[type[Exception], grpc.StatusCode] = {
     UnauthenticatedError: grpc.StatusCode.UNAUTHENTICATED,
     PermissionDeniedError: grpc.StatusCode.PERMISSION_DENIED,
     ServerStoppingError: grpc.StatusCode.UNAVAILABLE,
+    WorkerLostError: grpc.StatusCode.UNAVAILABLE,
     DeadlinePassedError: grpc.StatusCode.DEADLINE_EXCEEDED,
 }
 

@@ -18,6 +18,7 @@ import sys
 from dataclasses import fields
 
 from genmos.server.app import DEFAULT_MAX_MESSAGE_BYTES, ServerConfigError, ServerSettings, serve
+from genmos.server.backends import BACKENDS, DEFAULT_AGENT_WORKERS
 from genmos.server.limits import ServerLimits
 
 _LIMIT_HELP = {
@@ -64,6 +65,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="allow a non-loopback bind without TLS and tokens (trusted networks only)")
     parser.add_argument("--state-dir", metavar="DIR",
                         help="checkpoint every agent to DIR after each change and restore them at start")
+    parser.add_argument("--backend", choices=BACKENDS, default=None,
+                        help="where agents live and plan: one worker process per agent (processes, the default; "
+                             "inline when recording), the server process (inline), or Ray actors (ray)")
+    parser.add_argument("--agent-workers", type=int, default=DEFAULT_AGENT_WORKERS,
+                        help="processes backend: at most this many worker processes; more agents share them "
+                             f"(default {DEFAULT_AGENT_WORKERS})")
+    parser.add_argument("--ray-address", default=None, metavar="ADDR",
+                        help="ray backend: the Ray cluster to join (default: start a local Ray)")
+    parser.add_argument("--ray-num-cpus", type=int, default=None,
+                        help="ray backend without --ray-address: CPUs of the local Ray (default all)")
     parser.add_argument("--reflection", action="store_true", help="serve gRPC reflection off loopback too")
     defaults = ServerLimits()
     for f in fields(ServerLimits):
@@ -112,7 +123,8 @@ def run(args: argparse.Namespace) -> int:
         max_message_bytes=int(args.max_message_mb * 2**20), grace_s=args.grace,
         tls_cert=args.tls_cert, tls_key=args.tls_key, tls_client_ca=args.tls_client_ca,
         auth_tokens=args.auth_tokens, insecure=args.insecure, reflection=args.reflection, limits=limits,
-        state_dir=args.state_dir,
+        state_dir=args.state_dir, backend=args.backend or ("inline" if args.record or args.view else "processes"), agent_workers=args.agent_workers,
+        ray_address=args.ray_address, ray_num_cpus=args.ray_num_cpus,
         record_dir=args.record, view_url=_view_url(args),
     )
     try:

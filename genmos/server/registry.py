@@ -132,7 +132,7 @@ class AgentEntry:
         self.config = config
         self.est_bytes = est_bytes  # estimated memory (limits.estimate_agent_bytes)
         self.replays = ReplayLog()
-        self.agent = None  # genmos.planner.agent.SearchAgent once READY
+        self.agent = None  # the agent's handle (genmos.server.backends) once READY
         self.lock = threading.RLock()
         self.in_flight: InFlight | None = None
         self.deleted = False
@@ -231,10 +231,12 @@ class AgentEntry:
         for q in subs:
             q.put(WAKE)
 
-    def close(self) -> None:
-        """Mark deleted and tell subscribers (their streams end)."""
+    def close(self, message: str = "agent deleted") -> None:
+        """Mark deleted, release the agent's handle and tell subscribers (their streams end)."""
         self.deleted = True
-        self.publish(EventType.AGENT_DELETED, "agent deleted")
+        if self.agent is not None:
+            self.agent.close()  # a handle's close never raises (a dead worker has nothing to release)
+        self.publish(EventType.AGENT_DELETED, message)
 
 
 class AgentRegistry:
@@ -247,6 +249,7 @@ class AgentRegistry:
     def __init__(self, limits: ServerLimits | None = None):
         self._lock = threading.Lock()
         self._agents: dict[str, AgentEntry] = {}
+        self._lost: dict[str, str] = {}  # robot_id -> why its agent was lost (a worker died)
         self.limits = limits or ServerLimits()
         self.gate = CallGate(self.limits)
 
@@ -270,6 +273,7 @@ class AgentRegistry:
             self.limits.check_server(len(self._agents), self._total_bytes(), est)
             entry = AgentEntry(robot_id, config, est)
             self._agents[robot_id] = entry
+            self._lost.pop(robot_id, None)
             return entry
 
     def adopt(self, entry: AgentEntry) -> None:
@@ -292,9 +296,19 @@ class AgentRegistry:
     def get(self, robot_id: str) -> AgentEntry:
         with self._lock:
             entry = self._agents.get(robot_id)
+            lost = self._lost.get(robot_id)
         if entry is None:
-            raise UnknownAgentError(f"no agent for robot_id {shown(robot_id)} (call CreateAgent first)")
+            raise UnknownAgentError(lost or f"no agent for robot_id {shown(robot_id)} (call CreateAgent first)")
         return entry
+
+    def lose(self, robot_id: str, message: str) -> None:
+        """Drop an agent whose worker died with nothing to restore it from; later calls naming it are
+        answered NOT_FOUND with ``message``."""
+        with self._lock:
+            entry = self._agents.pop(robot_id, None)
+            self._lost[robot_id] = message
+        if entry is not None:
+            entry.close("agent lost: its worker process died")
 
     def delete(self, robot_id: str) -> None:
         with self._lock:
@@ -307,6 +321,7 @@ class AgentRegistry:
         with self._lock:
             entries = list(self._agents.values())
             self._agents.clear()
+            self._lost.clear()
         for e in entries:
             e.close()
         return len(entries)

@@ -4,8 +4,12 @@ Each handler (1) converts and validates the whole request (``convert``,
 ``limits``), (2) takes the agent's lock (waiting at most until the call's
 deadline), checks the lifecycle precondition, (3) checks that the client is
 still there and its deadline has not passed (else nothing is applied:
-DEADLINE_EXCEEDED), and (4) calls the core agent, changing lifecycle state
-only after the core call succeeded. UpdateSearchRegion and ProcessObservation
+DEADLINE_EXCEEDED), and (4) calls the agent's operation on its handle
+(``genmos.server.backends``: in this process or in a worker), changing
+lifecycle state only after the operation succeeded. A handle whose worker
+died is restored from its checkpoint by :meth:`GenMOSServicer._recover`
+(``CheckpointingServicer``), else the agent is dropped (NOT_FOUND); the call
+ends UNAVAILABLE (WorkerLostError), retryable. UpdateSearchRegion and ProcessObservation
 with a ``request_id`` answer a repeated request with the stored first reply.
 While the server stops, calls (a planning PlanAction too) end UNAVAILABLE.
 Handlers raise exceptions; the interceptor maps them to status codes
@@ -40,7 +44,8 @@ from genmos.proto.v1 import (
 )
 from genmos.record.recorder import NULL_RECORDER
 from genmos.server import convert as C
-from genmos.server.errors import DeadlinePassedError, ServerStoppingError
+from genmos.server.backends import AgentHost, InlineHost
+from genmos.server.errors import DeadlinePassedError, ServerStoppingError, WorkerLostError
 from genmos.server.limits import ServerLimits
 from genmos.server.registry import (
     WAKE,
@@ -69,31 +74,6 @@ _EVENT_PB = {
 _ACTION_STATUS = (observation_pb2.ACTION_STATUS_FINISHED, observation_pb2.ACTION_STATUS_ABORTED)
 
 
-def _search_agent_class():
-    from genmos.planner.agent import SearchAgent  # heavy: imported on first use
-
-    return SearchAgent
-
-
-def _diagnostics():
-    from genmos.planner import diagnostics  # imports the core package: on first use
-
-    return diagnostics
-
-
-def _warnings(robot_id: str, rpc: str, fn, *args) -> list[str]:
-    """``fn(*args)``'s warning strings, logged at INFO; a failure of the checks is logged and gives
-    none (a warning never fails a request the agent has accepted)."""
-    try:
-        warnings = fn(*args)
-    except Exception:
-        log.exception("%s %s: computing warnings failed", rpc, robot_id)
-        return []
-    for w in warnings:
-        log.info("%s %s warning: %s", rpc, robot_id, w)
-    return warnings
-
-
 def _check_object_ids(ids, known, name: str) -> list[str]:
     ids = list(ids)
     for i, oid in enumerate(ids):
@@ -104,12 +84,6 @@ def _check_object_ids(ids, known, name: str) -> list[str]:
             f"{name} names unknown object ids {shown(unknown)} (known: {shown(sorted(known))})"
         )
     return ids
-
-
-def _count_above(belief, threshold: float, level: int) -> int:
-    """Voxels ``belief.above(threshold, level)`` would return, counted without exporting them."""
-    v = belief.values(level)
-    return int(np.count_nonzero((v >= threshold * belief.normalizer) & (v > 0)))
 
 
 def _request_id(request) -> str | None:
@@ -136,7 +110,8 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
     re-checks that its client is still there, so no worker thread is pinned.
     ``recorder`` (``genmos.record``) is called after each successful region update,
     observation and plan, under the agent's lock (a PlanAction runs inside its
-    ``planning()`` context); the default records nothing.
+    ``planning()`` context); the default records nothing. ``host`` makes the agents
+    (``genmos.server.backends``; default: in this process).
     """
 
     def __init__(
@@ -145,8 +120,10 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
         listen_poll_s: float = 0.5,
         stopping: threading.Event | None = None,
         recorder=None,
+        host: AgentHost | None = None,
     ):
         self.registry = registry or AgentRegistry()
+        self.host = host or InlineHost()
         self.limits: ServerLimits = self.registry.limits
         self.listen_poll_s = listen_poll_s
         self.stopping = stopping or threading.Event()
@@ -186,23 +163,22 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
                     except InvalidConfigError as e:
                         how = "region_center" if center is not None else "the camera position (center: null)"
                         raise InvalidConfigError(f"with the region centred at {how}: {e}") from None
-                agent = _search_agent_class()(config, cloud, pose)
-                _check_not_expired(context)
-                self._alive(entry)
+                agent, inside, warnings = self.host.create(entry.robot_id, config, cloud, pose)
+                try:
+                    _check_not_expired(context)
+                    self._alive(entry)
+                except BaseException:
+                    agent.close()
+                    raise
                 entry.agent, entry.config = agent, config
                 entry.settle()
                 created = True
-                inside = _diagnostics().points_inside(agent.region, cloud)
             else:
                 if center is not None:
                     raise InvalidInputError("region_center can only be set on the first UpdateSearchRegion")
                 _check_not_expired(context)
-                agent = entry.agent
-                inside = agent.update_region(cloud)
+                inside, warnings = entry.agent.region(cloud, pose)
                 created = False
-            warnings = _warnings(
-                entry.robot_id, "UpdateSearchRegion", _diagnostics().region_update_warnings, agent, cloud, inside, pose
-            )
             self.recorder.region(entry, cloud, created)
             reply = agent_pb2.UpdateSearchRegionResponse(
                 state=_STATE_PB[entry.state], created=created, num_points=len(cloud),
@@ -274,14 +250,8 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
                 else:
                     aborted = flight.planned
             _check_not_expired(context)
-            unfound = [oid for oid in agent.object_ids if oid not in set(agent.found)]
-            warnings = _warnings(
-                entry.robot_id, "ProcessObservation", _diagnostics().observation_warnings, agent, pose, detections,
-                unfound,
-            )
-            summary = agent.update(pose, detections, objects_found=found, action=planned)
-            if aborted is not None:
-                agent.mark_unreachable(aborted)
+            summary, warnings = agent.observe(pose, detections, found, planned, aborted,
+                                              bool(request.return_fov_voxels))
             if result is not None:
                 entry.in_flight = None
             entry.settle()
@@ -305,7 +275,7 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
         with self._locked(entry, context), self.recorder.planning():  # the recorder's writer waits meanwhile
             agent = entry.require_can_plan()
             t0 = time.perf_counter()
-            planned = agent.plan(
+            planned, warnings = agent.plan(
                 cancel=lambda: entry.deleted or self.stopping.is_set() or not context.is_active()
             )
             elapsed = time.perf_counter() - t0
@@ -314,7 +284,6 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
                 # the client left (cancelled / deadline): nobody will execute or report this action
                 log.info("PlanAction for %s abandoned by its client after %.2f s", entry.robot_id, elapsed)
                 return action_pb2.PlanActionResponse()
-            warnings = _warnings(entry.robot_id, "PlanAction", _diagnostics().plan_warnings, agent)
             action_id = entry.new_action_id()
             entry.in_flight = InFlight(action_id=action_id, planned=planned)
             entry.settle()
@@ -353,10 +322,11 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
             self.limits.check_reply_voxels(min(top_k, cells) * len(ids))
         with self._locked(entry, context):
             agent = entry.require_agent()
-            if top_k is None:  # count the reply before building it
-                thr = 0.0 if threshold is None else threshold
-                self.limits.check_reply_voxels(sum(_count_above(agent.beliefs[oid], thr, int(request.level)) for oid in ids))
-            beliefs = agent.object_beliefs(ids, top_k=top_k, threshold=threshold, level=int(request.level))
+            # without top_k the operation counts the reply before building it (None: over the limit)
+            num_voxels, beliefs = agent.beliefs(ids, top_k, threshold, int(request.level),
+                                                self.limits.max_belief_voxels)
+            if beliefs is None:
+                self.limits.check_reply_voxels(num_voxels)
             found = set(agent.found)
             resp = agent_pb2.GetObjectBeliefsResponse()
             for oid in ids:
@@ -446,7 +416,21 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
             raise ResourceLimitError(f"agent {entry.robot_id} stayed busy for {self.limits.lock_wait_s:g} s (retry later)")
         try:
             self._alive(entry)
-            yield
+            if entry.agent is not None and entry.agent.lost:
+                self._recover(entry, WorkerLostError(entry.agent.lost_reason))
+            try:
+                yield
+            except WorkerLostError as e:
+                self._recover(entry, e)
         finally:
             entry.lock.release()
+
+    def _recover(self, entry: AgentEntry, error: WorkerLostError) -> None:
+        """The agent's worker died (caller holds ``entry.lock``): without checkpoints the agent is
+        dropped and NOT_FOUND raised; ``CheckpointingServicer`` restores it and raises WorkerLostError."""
+        msg = (f"{error}; the agent is lost: this server keeps no checkpoints (start it with --state-dir "
+               "to survive a worker crash). Create the agent again (CreateAgent)")
+        log.error("%s", msg)
+        self.registry.lose(entry.robot_id, msg)
+        raise UnknownAgentError(msg)
 

@@ -9,9 +9,21 @@ from genmos.client.client import GenMOSClient
 from genmos.server.app import ServerSettings, create_server
 
 
+# modules whose tests run against every agent backend (one shared server per backend); the rest inline
+BACKEND_MODULES = {"test_server_bad_inputs", "test_server_lifecycle"}
+
+
+def pytest_generate_tests(metafunc):
+    if "server" in metafunc.fixturenames:
+        backends = ["inline", "processes"] if metafunc.module.__name__ in BACKEND_MODULES else ["inline"]
+        metafunc.parametrize("server", backends, indirect=True, scope="session")
+
+
 @pytest.fixture(scope="session")
-def server():
-    srv, port = create_server(ServerSettings(port=0, max_workers=8, listen_poll_s=0.2))
+def server(request):
+    """A loopback server whose agents live where ``request.param`` says (genmos.server.backends)."""
+    srv, port = create_server(ServerSettings(port=0, max_workers=8, listen_poll_s=0.2, backend=request.param,
+                                             agent_workers=2))
     yield srv, port
     srv.stop(0)
 

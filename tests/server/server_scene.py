@@ -53,9 +53,9 @@ def snapshot(client: GenMOSClient, robot_id: str, server=None):
     hidden = None
     if server is not None:
         entry = server.registry.get(robot_id)
-        with entry.lock:
-            occ = entry.agent.occupancy
-            hidden = (occ.occupied.copy(), occ.version, entry.config, id(entry.agent.planner), entry.in_flight)
+        with entry.lock:  # the agent's handle reads it where the agent lives (this process or a worker)
+            occupied, version, planner_id = entry.agent.probe()
+            hidden = (occupied, version, entry.config, planner_id, entry.in_flight)
     return (
         {k: (b.centers.copy(), b.probs.copy(), b.found) for k, b in beliefs.items()},
         (rb.camera_pose, rb.found, rb.state, rb.action_in_flight, rb.graph_nodes.copy(), rb.graph_edges.copy()),

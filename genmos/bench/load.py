@@ -1,8 +1,8 @@
-"""``genmos bench load --robots 1,2,5,10``: total PlanAction throughput as robots are added.
+"""``genmos bench load --robots 1,2,5,10 [--backend B] [--compare]``: total PlanAction throughput as robots are added.
 
-For each robot count N a fresh ``genmos serve`` subprocess (loopback, a free port,
-``--max-plans N --max-plan-queue N`` so no plan waits for a slot or is refused)
-serves N robot processes. Each robot creates
+For each robot count N a fresh ``genmos serve --backend B`` subprocess (loopback, a free port,
+``--max-plans N --max-plan-queue N`` so no plan waits for a slot or is refused;
+B ``processes`` by default) serves N robot processes. Each robot creates
 its agent (a 16^3 region, two objects), sends a cloud, creates a POUCT planner with
 ``--num-sims`` simulations, then ``--plans`` times: PlanAction, then a ProcessObservation
 reporting the action finished at its goal (nothing detected, nothing confirmed). A
@@ -13,10 +13,13 @@ One JSON object per robot count is printed (one per line), with ``robots``,
 ``plans_per_s`` (all plans / the wall time from the first robot's first plan to the
 last robot's last reply), ``plan_p50_ms``, ``plan_p95_ms``, ``plan_max_ms`` (PlanAction
 latency over every plan), ``belief_p99_ms`` (GetRobotBelief latency of the idle agent
-during the planning window), ``cores_used`` (server CPU seconds / wall seconds over the run) and
-``plans_per_s_per_core``. ``--checkpoints`` serves with ``--state-dir`` (a temporary
-directory), so every reply waits for its agent's checkpoint. The server plans every agent in its own process under one
-GIL, so the figures show where a single-process server saturates.
+during the planning window), ``cores_used`` (CPU seconds of the server and its worker
+processes / wall seconds over the run), ``plans_per_s_per_core``, ``backend``. ``--checkpoints``
+serves with ``--state-dir`` (a temporary directory), so every reply waits for its agent's
+checkpoint. ``--compare`` runs each robot count with ``--backend inline`` and then with
+``--backend processes`` in the same run and adds one line per count with
+``processes_over_inline`` (the ratio of their ``plans_per_s``) and the machine's load
+average over the last minute before and after.
 """
 
 from __future__ import annotations
@@ -47,6 +50,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robots", default="1,2,5,10", help="comma-separated robot counts")
     parser.add_argument("--plans", type=int, default=8, help="PlanActions per robot")
     parser.add_argument("--num-sims", type=int, default=2000, help="POUCT simulations per PlanAction")
+    parser.add_argument("--backend", choices=("inline", "processes", "ray"), default="processes",
+                        help="the server's agent backend (genmos serve --backend)")
+    parser.add_argument("--compare", action="store_true",
+                        help="run every robot count with --backend inline and with --backend processes")
     parser.add_argument("--checkpoints", action="store_true",
                         help="serve with --state-dir (a temporary directory): every change is written to disk")
 
@@ -103,10 +110,18 @@ def _prober(address: str, rid: str, ready, go, stop, out) -> None:
 
 
 def _cpu_s(pid: int) -> float:
-    """User + system CPU seconds of a process (Linux /proc)."""
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    """User + system CPU seconds of a process and every live descendant (its agent workers)."""
+    import psutil
+
+    total = 0.0
+    root = psutil.Process(pid)
+    for p in [root, *root.children(recursive=True)]:
+        try:
+            t = p.cpu_times()
+        except psutil.NoSuchProcess:
+            continue
+        total += t.user + t.system
+    return total
 
 
 def _free_port() -> int:
@@ -115,14 +130,14 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def run_count(n: int, plans: int, num_sims: int, checkpoints: bool = False) -> dict:
+def run_count(n: int, plans: int, num_sims: int, checkpoints: bool = False, backend: str = "processes") -> dict:
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="genmos-load-") as state_dir:
-        return _run_count(n, plans, num_sims, state_dir if checkpoints else None)
+        return _run_count(n, plans, num_sims, state_dir if checkpoints else None, backend)
 
 
-def _run_count(n: int, plans: int, num_sims: int, state_dir: str | None) -> dict:
+def _run_count(n: int, plans: int, num_sims: int, state_dir: str | None, backend: str) -> dict:
     from genmos.client.client import GenMOSClient
 
     port = _free_port()
@@ -130,7 +145,7 @@ def _run_count(n: int, plans: int, num_sims: int, state_dir: str | None) -> dict
     workers = max(8, 2 * n + 4)
     server = subprocess.Popen(
         [sys.executable, "-m", "genmos.cli", "serve", "--port", str(port), "--max-workers", str(workers),
-         "--max-plans", str(n), "--max-plan-queue", str(n), "--log-level", "WARNING",
+         "--max-plans", str(n), "--max-plan-queue", str(n), "--log-level", "WARNING", "--backend", backend,
          *(["--state-dir", state_dir] if state_dir else [])],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
@@ -178,6 +193,7 @@ def _run_count(n: int, plans: int, num_sims: int, state_dir: str | None) -> dict
         "num_sims": num_sims,
         "plans": len(lat),
         "checkpoints": state_dir is not None,
+        "backend": backend,
     }
 
 
@@ -187,5 +203,16 @@ def run(args: argparse.Namespace) -> int:
         print("genmos bench load: --robots needs counts >= 1; --plans and --num-sims >= 1", file=sys.stderr)
         return 2
     for n in counts:
-        print(json.dumps(run_count(n, args.plans, args.num_sims, args.checkpoints)), flush=True)
+        if not args.compare:
+            print(json.dumps(run_count(n, args.plans, args.num_sims, args.checkpoints, args.backend)), flush=True)
+            continue
+        load_before = os.getloadavg()[0]
+        rows = {b: run_count(n, args.plans, args.num_sims, args.checkpoints, b) for b in ("inline", "processes")}
+        for row in rows.values():
+            print(json.dumps(row), flush=True)
+        print(json.dumps({
+            "robots": n, "compare": "processes/inline",
+            "processes_over_inline": round(rows["processes"]["plans_per_s"] / rows["inline"]["plans_per_s"], 3),
+            "loadavg_1min_before": round(load_before, 2), "loadavg_1min_after": round(os.getloadavg()[0], 2),
+        }), flush=True)
     return 0

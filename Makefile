@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) on PATH"; exit 1; }
 	@[ -x $(PY) ] || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[server,spot,movo,ur5e,dev]'
+	$(PY) -m pip install -q -e '.[server,spot,movo,ur5e,ray,dev]'
 	@touch $(STAMP)
 
 setup: sysdeps $(STAMP)

@@ -9,21 +9,26 @@ from genmos.client.client import GenMOSClient
 from genmos.server.app import ServerSettings, create_server
 
 
-# modules whose tests run against every agent backend (one shared server per backend); the rest inline
-BACKEND_MODULES = {"test_server_bad_inputs", "test_server_lifecycle"}
-
-
 def pytest_generate_tests(metafunc):
+    # a module that sets SERVER_BACKENDS runs its tests against each of those agent backends (one
+    # shared server per backend for the session); the rest run against the inline server
     if "server" in metafunc.fixturenames:
-        backends = ["inline", "processes"] if metafunc.module.__name__ in BACKEND_MODULES else ["inline"]
+        backends = list(getattr(metafunc.module, "SERVER_BACKENDS", ("inline",)))
         metafunc.parametrize("server", backends, indirect=True, scope="session")
 
 
 @pytest.fixture(scope="session")
-def server(request):
-    """A loopback server whose agents live where ``request.param`` says (genmos.server.backends)."""
-    srv, port = create_server(ServerSettings(port=0, max_workers=8, listen_poll_s=0.2, backend=request.param,
-                                             agent_workers=2))
+def server(request, tmp_path_factory):
+    """A loopback server whose agents live where ``request.param`` says (genmos.server.backends).
+
+    The ray server (a local Ray of 2 CPUs, started once) checkpoints into a temporary state dir,
+    so an actor killed by a test is restored.
+    """
+    ray = request.param == "ray"
+    srv, port = create_server(ServerSettings(
+        port=0, max_workers=8, listen_poll_s=0.2, backend=request.param, agent_workers=2,
+        ray_num_cpus=2 if ray else None, state_dir=str(tmp_path_factory.mktemp("ray-state")) if ray else None,
+    ))
     yield srv, port
     srv.stop(0)
 

@@ -12,6 +12,8 @@ from genmos.client.client import GenMOSClient, cloud_pb
 from genmos.client.types import Box3D, Detection, Pose
 from genmos.proto.v1 import agent_pb2, genmos_service_pb2_grpc, geometry_pb2, observation_pb2
 
+SERVER_BACKENDS = ("inline", "processes", "ray")  # conftest: every test runs on each backend
+
 
 @pytest.fixture()
 def srv(server):

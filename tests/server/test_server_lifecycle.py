@@ -11,6 +11,8 @@ from server_scene import SMALL_YAML, START, scene_cloud, snapshot
 from genmos.client.errors import FailedPreconditionError, InvalidArgumentError, NotFoundError
 from genmos.client.types import Box3D, Detection, Find, MoveViewpoint, Pose
 
+SERVER_BACKENDS = ("inline", "processes", "ray")  # conftest: every test runs on each backend
+
 
 def _by_center(belief) -> dict:
     return {tuple(np.round(c, 3)): float(p) for c, p in zip(belief.centers, belief.probs)}

@@ -56,7 +56,7 @@ class ServerLimits:
     max_num_sims: int = 100_000  # ceiling of planner.num_sims
     max_belief_voxels: int = 2_000_000  # voxels in one GetObjectBeliefs reply (16 B each)
     max_calls_per_robot: int = 4  # concurrent unary calls naming one robot_id (at most max_workers - 1)
-    max_plans: int = 2  # PlanActions planning at once (POUCT holds the GIL: more only slice the CPU)
+    max_plans: int = 2  # PlanActions planning at once (about the cores planning may use)
     max_plan_queue: int | None = None  # PlanActions admitted (planning + waiting); None = max_workers // 2
     max_streams_per_robot: int = 2  # open ListenServer streams per robot_id
     max_streams: int = 64  # open ListenServer streams in all (each has its own thread)

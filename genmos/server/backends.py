@@ -2,8 +2,8 @@
 
 An :class:`AgentHost` makes agent handles; the servicer keeps one handle per agent
 (``AgentEntry.agent``) and calls only the operations of
-:class:`genmos.server.hosted.LocalAgent` on it (``region``, ``set_planner``, ``observe``,
-``plan``, ``beliefs``, ``robot_state``, ``snapshot``, ``probe``, ``close``) and reads its
+:class:`genmos.server.hosted.LocalAgent` on it (``region_update``, ``set_planner``, ``observe``,
+``plan``, ``belief_voxels``, ``robot_state``, ``snapshot``, ``probe``, ``close``) and reads its
 ``status`` (``done``, ``has_planner``, ``found``, ``object_ids``) and ``lost``.
 
 - :class:`InlineHost`: the agents in the server process (LocalAgent itself).
@@ -228,8 +228,8 @@ class WorkerAgent:
             self.status = status
         return result
 
-    def region(self, cloud, pose):
-        return self._call("region", cloud, pose)
+    def region_update(self, cloud, pose):
+        return self._call("region_update", cloud, pose)
 
     def set_planner(self, planner_config) -> None:
         self._call("set_planner", planner_config)
@@ -240,8 +240,8 @@ class WorkerAgent:
     def plan(self, cancel=None):
         return self._call("plan", cancel=cancel)
 
-    def beliefs(self, ids, top_k, threshold, level, max_voxels):
-        return self._call("beliefs", ids, top_k, threshold, level, max_voxels)
+    def belief_voxels(self, ids, top_k, threshold, level, max_voxels):
+        return self._call("belief_voxels", ids, top_k, threshold, level, max_voxels)
 
     def robot_state(self):
         return self._call("robot_state")
@@ -271,6 +271,11 @@ class ProcessHost(AgentHost):
         self._lock = threading.Lock()
         self._procs: list[_Proc] = []
         self.started = 0  # worker processes started so far
+        # the first worker now (and with it the forkserver and its preloaded core), so that the server
+        # reports SERVING only when an agent can be made without that wait
+        first = self._assign("")
+        first.agents.discard("")
+        first.call("ping", "")
 
     def _assign(self, robot_id: str) -> _Proc:
         with self._lock:

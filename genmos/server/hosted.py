@@ -104,7 +104,7 @@ class LocalAgent:
                              agent, cloud, inside, pose)
         return cls(robot_id, agent), inside, warnings
 
-    def region(self, cloud, pose) -> tuple[int, list[str]]:
+    def region_update(self, cloud, pose) -> tuple[int, list[str]]:
         """A later UpdateSearchRegion: (points inside the region, warnings)."""
         inside = self.agent.update_region(cloud)
         warnings = _warnings(self.robot_id, "UpdateSearchRegion", _diagnostics().region_update_warnings,
@@ -135,7 +135,7 @@ class LocalAgent:
         warnings = _warnings(self.robot_id, "PlanAction", _diagnostics().plan_warnings, self.agent)
         return planned, warnings
 
-    def beliefs(self, ids, top_k, threshold, level: int, max_voxels: int):
+    def belief_voxels(self, ids, top_k, threshold, level: int, max_voxels: int):
         """GetObjectBeliefs: ``(voxels, beliefs)``; without ``top_k`` the voxels are counted first and
         beliefs is None when they exceed ``max_voxels`` (nothing is exported)."""
         agent = self.agent
@@ -172,7 +172,8 @@ class LocalAgent:
         """Release the agent (nothing to do in this process)."""
 
     def __getattr__(self, name):
-        # in-process readers of the core agent (the recorder) see through the wrapper
+        # in-process readers of the core agent (the recorder) see through the wrapper to the core
+        # agent's attributes; no operation here shadows one of them (only plan / found differ in return)
         if name == "agent":
             raise AttributeError(name)
         return getattr(self.agent, name)

@@ -131,8 +131,8 @@ class RayAgent:
             raise WorkerLostError(self.lost_reason)
         return self._get(self.actor.call.remote(op, args))
 
-    def region(self, cloud, pose):
-        return self._call("region", cloud, pose)
+    def region_update(self, cloud, pose):
+        return self._call("region_update", cloud, pose)
 
     def set_planner(self, planner_config) -> None:
         self._call("set_planner", planner_config)
@@ -145,8 +145,8 @@ class RayAgent:
             raise WorkerLostError(self.lost_reason)
         return self._get(self.actor.plan.remote(), cancel)
 
-    def beliefs(self, ids, top_k, threshold, level, max_voxels):
-        return self._call("beliefs", ids, top_k, threshold, level, max_voxels)
+    def belief_voxels(self, ids, top_k, threshold, level, max_voxels):
+        return self._call("belief_voxels", ids, top_k, threshold, level, max_voxels)
 
     def robot_state(self):
         return self._call("robot_state")

@@ -177,7 +177,7 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
                 if center is not None:
                     raise InvalidInputError("region_center can only be set on the first UpdateSearchRegion")
                 _check_not_expired(context)
-                inside, warnings = entry.agent.region(cloud, pose)
+                inside, warnings = entry.agent.region_update(cloud, pose)
                 created = False
             self.recorder.region(entry, cloud, created)
             reply = agent_pb2.UpdateSearchRegionResponse(
@@ -323,7 +323,7 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
         with self._locked(entry, context):
             agent = entry.require_agent()
             # without top_k the operation counts the reply before building it (None: over the limit)
-            num_voxels, beliefs = agent.beliefs(ids, top_k, threshold, int(request.level),
+            num_voxels, beliefs = agent.belief_voxels(ids, top_k, threshold, int(request.level),
                                                 self.limits.max_belief_voxels)
             if beliefs is None:
                 self.limits.check_reply_voxels(num_voxels)

@@ -12,8 +12,8 @@ to cancel the running ``plan`` of request ``seq``. Replies: ``(seq, ok, result, 
 with ``status`` the agent's :class:`genmos.server.hosted.AgentStatus` after the operation
 (None when it has no agent), or ``ok`` False and ``result`` the exception raised. Ops:
 ``create`` (config, cloud, pose), ``restore`` (meta, sections), ``drop`` (), ``ping`` (), ``exit``,
-and every :class:`genmos.server.hosted.LocalAgent` operation (``region``, ``set_planner``,
-``observe``, ``plan``, ``beliefs``, ``robot_state``, ``snapshot``, ``probe``). Each request
+and every :class:`genmos.server.hosted.LocalAgent` operation (``region_update``, ``set_planner``,
+``observe``, ``plan``, ``belief_voxels``, ``robot_state``, ``snapshot``, ``probe``). Each request
 runs in its own thread, so agents pinned to one worker do not wait for each other's
 plans (they share its interpreter). The worker exits when the server's end of the pipe
 closes (the server stopped or died).
@@ -27,7 +27,7 @@ import pickle
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
-OPS = ("region", "set_planner", "observe", "plan", "beliefs", "robot_state", "snapshot", "probe")
+OPS = ("region_update", "set_planner", "observe", "plan", "belief_voxels", "robot_state", "snapshot", "probe")
 
 
 def send(conn, obj, lock: threading.Lock) -> None:

@@ -1,7 +1,8 @@
 """The processes backend: agents in worker processes, a worker killed mid-search, the wire's buffers.
 
-A real server (port 0) with ``backend="processes"`` and real SearchLoops over SimRobots; the
-worker is killed with SIGKILL. Two agents, two workers: each agent has its own.
+Real servers (port 0) with ``backend="processes"`` (a checkpointing one for the module, and
+the session's one without checkpoints) and a real SearchLoop over a SimRobot; the worker is
+killed with SIGKILL. At most two workers: each agent of a test has its own.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from genmos.sim.robot import SimRobot, SimWorld
 from genmos.sim.scene import load_scene, place_objects
 
 REPO = Path(__file__).resolve().parents[2]
+SERVER_BACKENDS = ("processes",)  # conftest's session server, for the test without a state dir
 
 
 @pytest.fixture(scope="module")
@@ -125,16 +127,16 @@ def test_restored_beliefs_equal_the_acknowledged_ones_bitwise(srv):
     client.close()
 
 
-def test_without_a_state_dir_a_dead_workers_agent_is_lost_and_says_so():
-    server, port = create_server(ServerSettings(port=0, max_workers=4, backend="processes", agent_workers=2))
+def test_without_a_state_dir_a_dead_workers_agent_is_lost_and_says_so(server):
+    srv, port = server  # the session's processes server (conftest), which keeps no checkpoints
     client = GenMOSClient(f"127.0.0.1:{port}", timeout=30.0, retries=0)
     try:
         for rid in ("doomed", "fine"):
             client.create_agent(rid, SMALL_YAML)
             client.update_search_region(rid, scene_cloud(), START)
         fine_before = _beliefs(client, "fine")
-        doomed = server.registry.get("doomed").agent
-        assert doomed.pid != server.registry.get("fine").agent.pid
+        doomed = srv.registry.get("doomed").agent
+        assert doomed.pid != srv.registry.get("fine").agent.pid
         os.kill(doomed.pid, signal.SIGKILL)
         assert wait_until(lambda: doomed.lost)
         with pytest.raises(NotFoundError, match="SIGKILL.*lost.*--state-dir.*CreateAgent"):
@@ -146,8 +148,8 @@ def test_without_a_state_dir_a_dead_workers_agent_is_lost_and_says_so():
         client.update_search_region("doomed", scene_cloud(), START)
         assert client.get_robot_belief("doomed").state == "ready"
     finally:
+        client.reset()
         client.close()
-        server.stop(0)
 
 
 def test_the_wire_carries_arrays_as_out_of_band_buffers():

@@ -3,7 +3,7 @@
 Runs where the agent lives (the server process with the inline backend, the agent's
 worker process otherwise), so only bytes cross a process boundary.
 :func:`agent_sections` gives ``(meta, sections)``: ``meta`` the JSON-able part (the
-agent's config, planner config, object ids), ``sections`` ``{"belief:<id>":
+agent's class, one of ``genmos.planner``'s, its config, planner config, object ids), ``sections`` ``{"belief:<id>":
 OctreeBelief.to_bytes(), "agent": pickle}`` where the pickle holds the rest of the
 agent's ``__dict__`` (occupancy without its derived caches, pose, found ids, view
 graph, numpy generator state, counters) and the planned action in flight (its tree
@@ -63,6 +63,7 @@ def agent_sections(agent, planned=None) -> tuple[dict, dict[str, bytes]]:
         planned = dataclasses.replace(planned, action=None)  # the tree's action object is derived
     sections["agent"] = pickle.dumps({"state": state, "planned": planned}, protocol=5)
     meta = {
+        "class": f"{type(agent).__module__}.{type(agent).__qualname__}",
         "config": agent.config.model_dump(mode="json"),
         "planner": None if agent._planner_config is None else agent._planner_config.model_dump(mode="json"),
         "objects": list(agent.beliefs),
@@ -82,7 +83,11 @@ def agent_from_sections(meta: dict, sections):
     from genmos.planner.planners import make_planner
 
     saved = AgentUnpickler(io.BytesIO(sections["agent"])).load()
-    agent = SearchAgent.__new__(SearchAgent)
+    cls = SearchAgent
+    if meta.get("class", "genmos.planner.agent.SearchAgent") != "genmos.planner.agent.SearchAgent":
+        module, name = meta["class"].rsplit(".", 1)
+        cls = AgentUnpickler(io.BytesIO(b"")).find_class(module, name)  # genmos.planner classes only
+    agent = cls.__new__(cls)
     agent.__dict__.update(saved["state"])
     agent.config = AgentConfig.model_validate(meta["config"])
     agent.reward = agent.config.reward

@@ -22,7 +22,7 @@ from server_scene import SMALL_YAML, START, scene_cloud, wait_until
 from genmos.client.client import GenMOSClient
 from genmos.client.errors import NotFoundError, UnavailableError
 from genmos.client.loop import SearchLoop
-from genmos.server.app import ServerSettings, create_server
+from genmos.server.app import ServerConfigError, ServerSettings, create_server
 from genmos.server.worker import recv, send
 from genmos.sim.agent_config import agent_config_yaml
 from genmos.sim.robot import SimRobot, SimWorld
@@ -168,3 +168,15 @@ def test_the_wire_carries_arrays_as_out_of_band_buffers():
     for k, a in arrays.items():
         assert back[k].dtype == a.dtype and np.array_equal(back[k], a)
         assert back[k].flags.writeable  # received into writable buffers, not copied from a pickle
+
+
+def test_backend_settings_are_checked_before_anything_starts(tmp_path):
+    cases = [
+        (ServerSettings(backend="threads"), "backend must be one of inline, processes, ray"),
+        (ServerSettings(backend="processes", agent_workers=0), "agent_workers must be >= 1"),
+        (ServerSettings(backend="processes", record_dir=str(tmp_path)), "add --backend inline"),
+        (ServerSettings(backend="inline", ray_address="10.0.0.1:6379"), "--ray-address needs --backend ray"),
+    ]
+    for settings, message in cases:
+        with pytest.raises(ServerConfigError, match=message):
+            create_server(settings)

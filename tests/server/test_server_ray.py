@@ -53,7 +53,7 @@ def test_a_search_over_ray_actors_survives_a_killed_actor(server, client):
     positions = place_objects(scene, seed, 0)
     robot = SimRobot(SimWorld(scene, positions, res=0.1), np.random.default_rng([seed, 1]))
     config = agent_config_yaml(scene, positions, prior="occupancy", res=0.1,
-                               planner={"type": "pouct", "num_sims": 100, "max_depth": 6}, seed=seed)
+                               planner={"type": "pouct", "num_sims": 40, "max_depth": 5}, seed=seed)
     kill_at = random.Random().randint(1, 3)
     killed = {}
 

@@ -427,7 +427,10 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
 
     def _recover(self, entry: AgentEntry, error: WorkerLostError) -> None:
         """The agent's worker died (caller holds ``entry.lock``): without checkpoints the agent is
-        dropped and NOT_FOUND raised; ``CheckpointingServicer`` restores it and raises WorkerLostError."""
+        dropped and NOT_FOUND raised; ``CheckpointingServicer`` restores it and raises WorkerLostError.
+        An agent not yet built (its first UpdateSearchRegion failed with its worker) lost nothing."""
+        if entry.agent is None:
+            raise WorkerLostError(f"{error}; the agent had no state there yet: retry the call")
         msg = (f"{error}; the agent is lost: this server keeps no checkpoints (start it with --state-dir "
                "to survive a worker crash). Create the agent again (CreateAgent)")
         log.error("%s", msg)

@@ -127,6 +127,37 @@ def test_restored_beliefs_equal_the_acknowledged_ones_bitwise(srv):
     client.close()
 
 
+def test_a_worker_killed_while_it_plans_fails_that_plan_retryably(srv):
+    server, address = srv
+    client = GenMOSClient(address, timeout=60.0, retries=0)
+    try:
+        client.create_agent("busy", SMALL_YAML)
+        client.update_search_region("busy", scene_cloud(), START)
+        client.create_planner("busy", num_sims=0, planning_time=20.0)  # plans until cancelled or killed
+        client.process_observation("busy", START)
+        entry = server.registry.get("busy")
+        outcome = {}
+
+        def plan():
+            try:
+                outcome["action"] = client.plan_action("busy")
+            except UnavailableError as e:
+                outcome["error"] = e
+
+        t = threading.Thread(target=plan)
+        t.start()
+        assert wait_until(lambda: server.gate.running_plans == 1)
+        os.kill(entry.agent.pid, signal.SIGKILL)
+        t.join(60)
+        assert "action" not in outcome
+        assert "killed by SIGKILL" in str(outcome["error"]) and "restored" in str(outcome["error"])
+        rb = client.get_robot_belief("busy")
+        assert rb.state == "planner_set" and rb.action_in_flight == ""  # the plan never happened
+    finally:
+        client.reset()
+        client.close()
+
+
 def test_without_a_state_dir_a_dead_workers_agent_is_lost_and_says_so(server):
     srv, port = server  # the session's processes server (conftest), which keeps no checkpoints
     client = GenMOSClient(f"127.0.0.1:{port}", timeout=30.0, retries=0)

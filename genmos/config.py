@@ -320,11 +320,25 @@ class MotionConfig(_Strict):
     """How fast the robot moves its camera; the planner prices Moves in seconds with these.
 
     Set them to the robot's real (or the simulator's) speeds: translation in m/s, rotation in
-    rad/s of the angle between the two camera orientations (geodesic on SO(3)).
+    rad/s of the angle between the two camera orientations (geodesic on SO(3)). ``base`` says how
+    the camera gets from one view position to another: the planner measures a Move's length
+    along a collision-free path of that kind through the agent's occupancy
+    (``genmos.planner.paths``) and never offers a position the base cannot reach.
     """
 
     linear_speed: Float = Field(1.0, gt=0, le=100, description="camera translation speed, m/s")
     angular_speed: Float = Field(0.87, gt=0, le=100, description="camera rotation speed, rad/s")
+    base: Literal["free", "mobile"] = Field(
+        "free", description="free: the camera moves in 3D around obstacles (arm, drone); mobile: a base drives "
+        "on the floor around obstacle footprints and the camera moves vertically (Spot, MOVO)"
+    )
+    base_radius: Float = Field(0.0, ge=0, le=LENGTH_MAX, description="mobile: the base's radius, m")
+    base_height: Float = Field(
+        0.5, gt=0, le=LENGTH_MAX, description="mobile: obstacles up to this height above the floor block the base, m"
+    )
+    floor_z: Float | None = Field(
+        None, description="mobile: world z of the floor, m; null = the search region's bottom face"
+    )
 
 
 class PlannerConfig(_Strict):

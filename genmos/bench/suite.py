@@ -49,6 +49,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--planning-time", type=float, default=None, help="planning time per PlanAction, s")
     p.add_argument("--num-sims", type=int, default=None, help="simulations per PlanAction (overrides time)")
     p.add_argument("--max-steps", type=int, default=200)
+    p.add_argument("--clock", choices=("cpu", "wall"), default=None,
+                   help="count planning + update as CPU seconds of the trial's process (default with the "
+                        "in-process servers: the machine's load does not change the figures) or wall time "
+                        "(default with --server)")
     p.add_argument("--resume", action="store_true", help="reuse matching records already in --json")
     p.add_argument("--doc", type=Path, default=REPO / "docs" / "benchmarks.md", help="markdown file to update")
     p.add_argument("--no-doc", action="store_true", help="do not write the section into --doc")
@@ -167,7 +171,8 @@ def _worker_client(address: str | None):
 def run_task(task: dict) -> dict:
     """One trial (a dict of plain values, so it pickles): returns its result record plus ``scene_file``,
     ``settings`` and ``load_avg_1m``. Keys: scene_path, scene_file, planner, seed, trial, prior, params,
-    max_steps, settings, server; optional res (0.1) and place (None: the scene's placement)."""
+    max_steps, settings, server; optional res (0.1), place (None: the scene's placement) and clock
+    (``wall``; ``cpu`` only with an in-process server, ``server`` None)."""
     import logging
 
     from genmos.sim.scene import load_scene
@@ -176,7 +181,8 @@ def run_task(task: dict) -> dict:
     logging.getLogger("genmos").setLevel(logging.ERROR)
     scene = load_scene(task["scene_path"])
     spec = TrialSpec(planner=task["planner"], prior=task["prior"], res=task.get("res", 0.1),
-                     planner_params=task["params"], max_steps=task["max_steps"], place=task.get("place"))
+                     planner_params=task["params"], max_steps=task["max_steps"], place=task.get("place"),
+                     clock=task.get("clock", "wall"))
     out = run_trial(_worker_client(task.get("server")), scene, spec, seed=task["seed"], trial=task["trial"],
                     robot_id=f"suite-{scene.name}-{task['planner']}-{task['seed']}-{os.getpid()}")
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
@@ -237,6 +243,19 @@ def _planners(args) -> list[str]:
     return wanted
 
 
+def resolve_clock(clock: str | None, server: str | None) -> str:
+    """The trial clock: ``cpu`` by default with in-process servers, ``wall`` with ``--server`` (the
+    CPU time of a remote server is not this process's); ``cpu`` with ``--server`` is refused."""
+    from genmos.errors import InvalidConfigError
+
+    if clock is None:
+        return "wall" if server else "cpu"
+    if clock == "cpu" and server:
+        raise InvalidConfigError("--clock cpu counts this process's CPU time: it needs the in-process "
+                                 "servers (drop --server) or use --clock wall")
+    return clock
+
+
 def run(args) -> int:
     from genmos.errors import InvalidConfigError
 
@@ -251,11 +270,12 @@ def run(args) -> int:
         params["planning_time"] = args.planning_time
     if args.num_sims is not None:
         params["num_sims"] = args.num_sims
-    settings = {"prior": args.prior, "max_steps": args.max_steps, **params}
+    clock = resolve_clock(args.clock, args.server)
+    settings = {"prior": args.prior, "max_steps": args.max_steps, "clock": clock, **params}
     seeds = [args.seed + k for k in range(args.trials)]
     tasks = [{"scene_path": str(path), "scene_file": path.name, "planner": p, "seed": s, "trial": k,
               "prior": args.prior, "params": params, "max_steps": args.max_steps, "settings": settings,
-              "server": args.server}
+              "server": args.server, "clock": clock}
              for path, _ in scenes for p in planners for k, s in enumerate(seeds)]
     done: dict[tuple, dict] = {}
     if args.resume and args.json_out.exists():
@@ -328,6 +348,8 @@ def _command(args) -> str:
             parts.append(f"{flag} {v}")
     if args.max_steps != 200:
         parts.append(f"--max-steps {args.max_steps}")
+    if args.clock == "wall" and not args.server:
+        parts.append("--clock wall")
     parts.append(f"--jobs {args.jobs}")
     return " ".join(parts)
 
@@ -338,6 +360,15 @@ def _ms(v, d=1) -> str:
     return "n/a" if m is None or (isinstance(m, float) and math.isnan(m)) else f"{m:.{d}f} ± {s:.{d}f}"
 
 
+def clock_note(clock: str) -> str:
+    """The sentence saying how planning and update time were counted."""
+    if clock == "cpu":
+        return ("Planning and update are the CPU seconds each trial's process (client + its own in-process server) "
+                "spent in the RPCs, so other work on the shared machine does not change them; on an idle "
+                "machine they are the wall time of the single-threaded planner.")
+    return "Planning and update are wall-clock times, so they grow with the machine's load."
+
+
 def markdown(summary: dict, scenes, cmd: str, plot_path: Path | None, doc: Path) -> str:
     """The suite section body: setup line, one row per (scene, planner), the paired comparisons, the suite line."""
     cells, paired, suite = summary["cells"], summary["paired"], summary["suite"]
@@ -345,8 +376,8 @@ def markdown(summary: dict, scenes, cmd: str, plot_path: Path | None, doc: Path)
         (f"Measured {dt.date.today().isoformat()} with `{cmd}` ({summary['trials']} trials per scene and planner, "
         f"seeds {summary['seeds'][0]}..{summary['seeds'][1]}, paired across planners; prior "
         f"{summary['settings']['prior']}; Python {platform.python_version()}, {platform.machine()}, "
-        f"{os.cpu_count()} cores shared with other sessions{_load(summary)}). Planning and update are wall-clock "
-        "times, so they grow with the machine's load. Success: every target correctly found within the "
+        f"{os.cpu_count()} cores shared with other sessions{_load(summary)}). {clock_note(summary['settings'].get('clock', 'wall'))} "
+        "Success: every target correctly found within the "
         "budget, with its 95% Wilson interval. Times are mean ± std over trials; total = planning + belief "
         "update (RPC round trips) + simulated motion along the collision-free path. \"capped\" counts a failed "
         "trial at the scene's budget. Scenes: docs/simulator.md."),

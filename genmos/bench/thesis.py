@@ -70,6 +70,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--planning-time", type=float, default=None, help="POUCT time per PlanAction, s")
     p.add_argument("--num-sims", type=int, default=None, help="POUCT simulations per PlanAction")
     p.add_argument("--max-steps", type=int, default=200)
+    p.add_argument("--clock", choices=("cpu", "wall"), default=None,
+                   help="planning + update as CPU seconds of the trial's process (default with the in-process "
+                        "server) or wall time (default with --server)")
     p.add_argument("--doc", type=Path, default=REPO / "docs" / "benchmarks.md", help="markdown file to update")
     p.add_argument("--no-doc", action="store_true", help="do not write the table into --doc")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -223,13 +226,16 @@ def _finish(args, tables: list[str], trials: int, seeds: list[int]) -> int:
     for flag, v in (("--planning-time", args.planning_time), ("--num-sims", args.num_sims)):
         if v is not None:
             cmd += f" {flag} {v}"
+    if getattr(args, "clock", None) == "wall" and not args.server:
+        cmd += " --clock wall"
+    from genmos.bench.suite import clock_note
+
     header = (
         f"Measured {dt.date.today().isoformat()} with `{cmd}` ({trials} trials per row, seeds "
         f"{seeds[0]}..{seeds[-1]}, the same for every row; Python {platform.python_version()}, "
         f"{platform.machine()}, the project's 2-core machine type). Mean ± std over trials; success rate "
         "with its 95% Wilson interval. Total time = planning + belief update (RPC round trips included) + "
-        "simulated motion (1.0 m/s, 0.87 rad/s); budget 180 s. Planning and update are wall-clock times, so "
-        "they grow with the machine's load (other sessions share its 2 cores). The thesis' figures (20 trials, i7-8700, "
+        "simulated motion (1.0 m/s, 0.87 rad/s); budget 180 s. " + clock_note(getattr(args, "clock", None) or "wall") + " The thesis' figures (20 trials, i7-8700, "
         "its own scene) are given for reference; the scenes are described in docs/simulator.md. The simulator is "
         "the strict one: motion along collision-free paths, a Find correct only for a visible target declared "
         "within one cell of its box. On two-tables the first table places the targets uniformly in free space as "
@@ -257,6 +263,7 @@ def _run_parallel(args, scene_paths, rows, wanted_pl, params, seeds, emit) -> li
                                   "seed": seed, "trial": k, "prior": prior, "res": res,
                                   "params": params if planner == "pouct" else {}, "max_steps": args.max_steps,
                                   "place": "free" if placement == "free" else None, "server": args.server,
+                                  "clock": args.clock,
                                   "settings": {"row": key, "placement": placement}})
     done: list[dict] = []
 
@@ -313,6 +320,9 @@ def run(args) -> int:
     if args.num_sims is not None:
         params["num_sims"] = args.num_sims
     seeds = [args.seed + k for k in range(args.trials)]
+    from genmos.bench.suite import resolve_clock
+
+    args.clock = resolve_clock(args.clock, args.server)
     args.json_out.parent.mkdir(parents=True, exist_ok=True)
     out = args.json_out.open("w")
 
@@ -335,7 +345,8 @@ def run(args) -> int:
                         for key, label, prior, res, planner in rows:
                             spec = TrialSpec(planner=planner, prior=prior, res=res,
                                              planner_params=params if planner == "pouct" else {},
-                                             max_steps=args.max_steps, place="free" if placement == "free" else None)
+                                             max_steps=args.max_steps, place="free" if placement == "free" else None,
+                                             clock=args.clock)
                             tag = {"row": key, "placement": placement}
                             recs = run_trials(client, scene, spec, seeds, f"{scene.name} {placement} {key}",
                                               progress=not args.quiet, emit=lambda r, tag=tag: emit({**r, **tag}))

@@ -66,9 +66,13 @@ _PLANNER_TYPES = {
     "mr-pouct": agent_pb2.PLANNER_TYPE_MR_POUCT,
 }
 _PLANNER_NAMES = {v: k for k, v in _PLANNER_TYPES.items()}
-_ROLLOUTS = {"heuristic": agent_pb2.ROLLOUT_POLICY_HEURISTIC, "random": agent_pb2.ROLLOUT_POLICY_RANDOM}
+_ROLLOUTS = {"heuristic": agent_pb2.ROLLOUT_POLICY_HEURISTIC, "random": agent_pb2.ROLLOUT_POLICY_RANDOM,
+             "target": agent_pb2.ROLLOUT_POLICY_TARGET}
+_MOVE_TARGETS = {"all": agent_pb2.MOVE_TARGETS_ALL, "neighbors": agent_pb2.MOVE_TARGETS_NEIGHBORS}
+_INT_PARAMS = ("num_sims", "max_depth", "min_sims", "check_sims", "stop_stable", "look_directions")
 _PLANNER_PARAMS = ("planning_time", "num_sims", "max_depth", "discount", "exploration_const",
-                   "rollout_policy", "find_facing_tol_deg")
+                   "rollout_policy", "find_facing_tol_deg", "min_sims", "check_sims", "stop_stable", "stop_gap",
+                   "move_to", "look_directions", "find_needs_detection", "mr_levels")
 _STATUS = {"finished": observation_pb2.ACTION_STATUS_FINISHED, "aborted": observation_pb2.ACTION_STATUS_ABORTED}
 _EVENT_NAMES = {
     agent_pb2.SERVER_EVENT_TYPE_STATUS: "status",
@@ -387,8 +391,9 @@ class GenMOSClient:
 
     def create_planner(self, robot_id: str, type: str | None = None, timeout: float | None = None, **params) -> str:
         """CreatePlanner: ``type`` ("pouct" | "mr-pouct" | "greedy" | "random", None = the config's) and overrides of
-        the config's planner keys (planning_time s, num_sims, max_depth, discount, exploration_const,
-        rollout_policy, find_facing_tol_deg). Returns the planner type in use."""
+        the config's planner keys (``PlannerConfig``: planning_time s, num_sims, max_depth, discount,
+        exploration_const, rollout_policy, find_facing_tol_deg, min_sims, check_sims, stop_stable,
+        stop_gap, move_to, look_directions, find_needs_detection, mr_levels). Returns the planner type in use."""
         unknown = sorted(set(params) - set(_PLANNER_PARAMS))
         if unknown:
             raise ValueError(f"unknown planner parameters {unknown}; known: {list(_PLANNER_PARAMS)}")
@@ -406,7 +411,15 @@ class GenMOSClient:
                 if value not in _ROLLOUTS:
                     raise ValueError(f"rollout_policy must be one of {sorted(_ROLLOUTS)}, got {value!r}")
                 req.rollout_policy = _ROLLOUTS[value]
-            elif key in ("num_sims", "max_depth"):
+            elif key == "move_to":
+                if value not in _MOVE_TARGETS:
+                    raise ValueError(f"move_to must be one of {sorted(_MOVE_TARGETS)}, got {value!r}")
+                req.move_to = _MOVE_TARGETS[value]
+            elif key == "find_needs_detection":
+                req.find_needs_detection = bool(value)
+            elif key == "mr_levels":
+                req.mr_levels.extend(int(x) for x in value)
+            elif key in _INT_PARAMS:
                 setattr(req, key, int(value))
             else:
                 setattr(req, key, float(value))

@@ -120,7 +120,10 @@ class SearchLoop:
     robot's camera images (module doc). Live attributes while running:
     ``planning_time_s``, ``update_time_s``, ``steps``. ``reconnect_timeout_s``: how long
     the loop waits for an UNAVAILABLE server to come back before raising (0 = at once; see
-    the module doc); ``reconnects`` counts the resumes.
+    the module doc); ``reconnects`` counts the resumes. ``timer``: the clock that times each
+    RPC into ``planning_time_s`` / ``update_time_s`` (default ``time.perf_counter``, wall
+    time; a simulation whose server runs in the same process may pass ``time.process_time``
+    to count the CPU seconds the calls used, whatever else the machine is doing).
     """
 
     def __init__(
@@ -140,6 +143,7 @@ class SearchLoop:
         stuck_after: int = 3,
         record: str | None = None,
         reconnect_timeout_s: float = 30.0,
+        timer: Callable[[], float] = time.perf_counter,
     ):
         self.client = client
         self.robot = robot
@@ -156,6 +160,7 @@ class SearchLoop:
         self.stuck_after = stuck_after
         self._warnings: list[str] = []  # warnings since the last step record
         self.reconnect_timeout_s = float(reconnect_timeout_s)
+        self.timer = timer
         self.reconnects = 0
         self._listening = None
         self.record = record
@@ -171,11 +176,11 @@ class SearchLoop:
 
     # --- timed RPCs --------------------------------------------------------------------
     def _timed_update(self, fn, *args, **kwargs):
-        t0 = time.perf_counter()
+        t0 = self.timer()
         try:
             res = fn(*args, **kwargs)
         finally:
-            self.update_time_s += time.perf_counter() - t0
+            self.update_time_s += self.timer() - t0
         self._warnings.extend(getattr(res, "warnings", ()))
         return res
 
@@ -373,9 +378,9 @@ class SearchLoop:
                 if self.region_requested.is_set():
                     self.region_requested.clear()
                     self._send_region()
-                t0 = time.perf_counter()
+                t0 = self.timer()
                 action = self._plan()
-                plan_s = time.perf_counter() - t0
+                plan_s = self.timer() - t0
                 self.planning_time_s += plan_s
                 self.steps += 1
                 self._warnings[:0] = action.warnings

@@ -175,12 +175,10 @@ class OccupancyOctree:
             r = self.inflation / self.region.res
             s = self.solid
             if r >= 1.0 and s.any():
-                n = int(np.floor(r))
-                g = np.arange(-n, n + 1)
-                ball = (
-                    g[:, None, None] ** 2 + g[None, :, None] ** 2 + g[None, None, :] ** 2
-                ) <= r * r
-                s = ndimage.binary_dilation(s, structure=ball)
+                # a cell is inflated when some solid cell's centre is within r cells of its centre
+                # (dilation by the ball |g| <= r, via the exact Euclidean distance transform)
+                d = ndimage.distance_transform_edt(~s)
+                s = d * d <= r * r + 1e-9
             self._cache["inflated"] = s
         return self._cache["inflated"]
 

@@ -62,6 +62,7 @@ from genmos.octree.observation import Detection, apply_observation, build_observ
 from genmos.octree.occupancy import OccupancyOctree
 from genmos.octree.priors import make_belief
 from genmos.octree.region import SearchRegion
+from genmos.planner.paths import PathMap
 from genmos.planner.planners import make_planner
 from genmos.planner.pomdp import (
     CameraModel,
@@ -191,6 +192,8 @@ class SearchAgent:
         self.problem: SearchProblem | None = None
         self._vis_cache: dict[tuple, bytearray] = {}
         self._vis_version = self.occupancy.version
+        self._paths: PathMap | None = None  # travel distances for the occupancy (derived, rebuilt per version)
+        self._paths_version = -1
         self._problem_version = -1  # occupancy version the SearchProblem's visibility was computed for
         # cells a box detection labeled from a node position: a detection proves the line of sight
         # even where the occupancy model calls the cell occluded (a partly hidden object)
@@ -271,6 +274,20 @@ class SearchAgent:
         """Occlusion in the planning model: on if any detector is occlusion-aware."""
         return any(self.occlusion.values())
 
+    def path_map(self) -> PathMap:
+        """The travel-distance map of the current occupancy (``genmos.planner.paths``), cached per version."""
+        pm = self._paths
+        if pm is None or self._paths_version != self.occupancy.version:
+            pm = self._paths = PathMap(self.region, self.occupancy, self.config.motion)
+            self._paths_version = self.occupancy.version
+        return pm
+
+    def _base_can_stand(self, points_world: np.ndarray) -> np.ndarray:
+        """bool (N,): a mobile base can stand under each camera position (always True for a free base)."""
+        if self.config.motion.base != "mobile":
+            return np.ones(len(points_world), dtype=bool)
+        return self.path_map().reachable_cells(self.region.world_to_grid_coords(points_world))
+
     def _resample_graph(self) -> None:
         self.graph = sample_view_graph(
             self.region,
@@ -281,6 +298,7 @@ class SearchAgent:
             self._reach_m(),
             self.rng,
             occlusion=self._plan_occlusion(),
+            reachable=self._base_can_stand,
         )
         self._graph_version = self.occupancy.version
         self._robot_node = 0
@@ -400,6 +418,8 @@ class SearchAgent:
             import random as _random
 
             self._problem_version = self.occupancy.version
+            dist = self.path_map().distances(self.graph.positions_grid, snap=node)
+            no_path = [int(m) for m in np.flatnonzero(~np.isfinite(dist[node]))]
             self.problem = SearchProblem(
                 self.region.octree_size,
                 self.graph.positions_grid.tolist(),
@@ -412,7 +432,8 @@ class SearchAgent:
                 find_facing_tol_deg=pc.find_facing_tol_deg,
                 motion=self.config.motion,
                 move_to=pc.move_to,
-                unreachable=self.unreachable_nodes,
+                unreachable=sorted(set(self.unreachable_nodes) | set(no_path)),
+                dist_m=dist,
             )
             if self.planner is not None:
                 self.planner.reset()
@@ -506,7 +527,7 @@ class SearchAgent:
         pos = self.graph.positions_world[n]
         quat = Rotation.from_matrix(self.region.R @ view.matrix()).as_quat()
         pose = np.concatenate([pos, quat])
-        dist = float(np.linalg.norm(pos - self._pose[:3]))
+        dist = float(self.problem.dist_m[self.robot_node][n])
         m, r = self.config.motion, self.reward
         t = dist / m.linear_speed + self.robot_view.rotation_to(view) / m.angular_speed
         return PlannedMove(int(n), pose, float(r.step_cost + r.cost_per_s * t), stats, action)

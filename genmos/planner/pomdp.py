@@ -19,7 +19,8 @@ camera view, bitmask of found objects) and one ground cell per target.
   current frustum and visible (optionally within ``find_facing_tol_deg`` of
   the view axis).
 - Rewards in time units: a Move costs ``step_cost + cost_per_s x (meters /
-  linear_speed + radians / angular_speed)``, the same seconds the robot spends.
+  linear_speed + radians / angular_speed)``, the same seconds the robot spends
+  (meters along the agent's collision-free path, ``genmos.planner.paths``).
 - Terminal: all targets found; terminal states are absorbing with reward 0
   and the null observation (pomdp-py's rollouts ignore terminals).
 """
@@ -35,6 +36,9 @@ import numpy as np
 import pomdp_py
 
 from genmos.config import MotionConfig, RewardConfig
+
+
+_NO_PATH_M = 1.0e3  # the length a Move with no path is priced at (its node is also unreachable)
 
 
 def popcount(x: int) -> int:
@@ -221,7 +225,8 @@ class SearchProblem:
 
     ``node_pos``: node positions in grid coordinates; ``neighbors[n]``: graph
     neighbours of node n; ``visibility[n]``: bytearray over flat ground cells;
-    ``cameras[j]``: CameraModel of object j; distances in meters; ``motion``:
+    ``cameras[j]``: CameraModel of object j; ``dist_m[a][b]``: travel length from node a to b
+    in meters (default: straight lines; the agent passes path lengths); ``motion``:
     the robot's speeds. ``move_to`` "all": Move to any node, "neighbors": to a
     graph neighbour (plus the looks at the current node either way).
 
@@ -248,6 +253,7 @@ class SearchProblem:
         motion: MotionConfig | None = None,
         move_to: str = "all",
         unreachable: Sequence[int] = (),
+        dist_m=None,
     ):
         if octree_size & (octree_size - 1) or octree_size < 2:
             raise ValueError(f"octree_size must be a power of two, got {octree_size}")
@@ -269,9 +275,13 @@ class SearchProblem:
         self.res = float(res)
         self.rng = rng
         self.cos_tol = None if find_facing_tol_deg is None else math.cos(math.radians(find_facing_tol_deg))
-        self.dist_m = [
-            [math.dist(a, b) * self.res for b in self.node_pos] for a in self.node_pos
-        ]
+        if dist_m is None:  # straight lines
+            self.dist_m = [[math.dist(a, b) * self.res for b in self.node_pos] for a in self.node_pos]
+        else:  # travel lengths (genmos.planner.paths); no path = a long way (such nodes are unreachable)
+            d = np.asarray(dist_m, dtype=float)
+            if d.shape != (self.num_nodes, self.num_nodes):
+                raise ValueError(f"dist_m must be {self.num_nodes} x {self.num_nodes}, got {d.shape}")
+            self.dist_m = np.where(np.isfinite(d), d, _NO_PATH_M).tolist()
         self.root_detected = 0  # detections of the last real observation (at the root: no history yet)
         self.root_node = 0  # the robot's node at the root
         self.root_find_blocked = False  # the last real action was a Find that found nothing
@@ -365,7 +375,7 @@ class SearchProblem:
         return (dx * view.fx + dy * view.fy + dz * view.fz) / d >= self.cos_tol
 
     def move_time_s(self, node: int, view: View, to_node: int, to_view: View) -> float:
-        """Seconds a Move takes: straight-line meters / linear_speed + rotation / angular_speed."""
+        """Seconds a Move takes: travel meters (``dist_m``) / linear_speed + rotation / angular_speed."""
         m = self.motion
         return self.dist_m[node][to_node] / m.linear_speed + view.rotation_to(to_view) / m.angular_speed
 

@@ -195,6 +195,7 @@ def sample_view_graph(
     reach_m: float,
     rng: np.random.Generator,
     occlusion: bool = True,
+    reachable=None,
 ) -> ViewGraph:
     """Sample a view graph (see the module doc); ``beliefs`` are the unfound targets' OctreeBeliefs.
 
@@ -204,7 +205,8 @@ def sample_view_graph(
     codes of ``genmos.planner.diagnostics``): no free candidate (the graph is the
     robot's node alone, with how many candidates fell outside the region or in
     obstacles), fewer nodes than ``num_nodes``, the robot inside an inflated
-    obstacle (its node is kept: it is where the robot is).
+    obstacle (its node is kept: it is where the robot is). ``reachable(points_world) -> bool (N,)``
+    (optional) rejects candidates the robot's base cannot stand under (a mobile base).
     """
     S = region.octree_size
     robot = np.asarray(robot_position_world, dtype=float).reshape(1, 3)
@@ -226,6 +228,10 @@ def sample_view_graph(
     why = (f"of {n} candidates drawn in {reach}, {int((~in_region).sum())} lie outside the search region "
            f"(center {_fmt(region.center)}, size {_fmt(region.region_size)} m) and "
            f"{int((in_region & ~free).sum())} inside inflated obstacles (inflation {occupancy.inflation:g} m)")
+    if reachable is not None and free.any():
+        base_ok = np.asarray(reachable(cand_world), dtype=bool)
+        why += f", {int((free & ~base_ok).sum())} where the mobile base cannot stand"
+        free &= base_ok
     cand_world = cand_world[free]
     if cand_world.shape[0] == 0:
         fix = ("make the reach box overlap the region" if not in_region.any()

@@ -58,7 +58,7 @@ _REPLY_TYPES = {
     if name.endswith("Response") and hasattr(cls, "DESCRIPTOR")
 }
 # agent attributes kept out of the pickled remainder (stored otherwise, or derived)
-_NOT_PICKLED = ("planner", "problem", "config", "reward", "_planner_config", "beliefs", "_vis_cache")
+_NOT_PICKLED = ("planner", "problem", "config", "reward", "_planner_config", "beliefs", "_vis_cache", "_paths")
 
 
 class CheckpointError(ValueError):
@@ -208,6 +208,7 @@ def _agent_from(meta: dict, section):
     agent.reward = agent.config.reward
     agent.beliefs = {oid: OctreeBelief.from_bytes(section("belief:" + oid)) for oid in meta["objects"]}
     agent._vis_cache = {}
+    agent._paths = None
     agent.problem = None
     agent.planner = None
     agent._planner_config = None

@@ -155,7 +155,9 @@ PLANNER_TYPE_NAMES = {
     agent_pb2.PLANNER_TYPE_MR_POUCT: "mr-pouct",
 }
 PLANNER_TYPE_OF_NAME = {v: k for k, v in PLANNER_TYPE_NAMES.items()}
-ROLLOUT_NAMES = {agent_pb2.ROLLOUT_POLICY_HEURISTIC: "heuristic", agent_pb2.ROLLOUT_POLICY_RANDOM: "random"}
+ROLLOUT_NAMES = {agent_pb2.ROLLOUT_POLICY_HEURISTIC: "heuristic", agent_pb2.ROLLOUT_POLICY_RANDOM: "random",
+                 agent_pb2.ROLLOUT_POLICY_TARGET: "target"}
+MOVE_TARGET_NAMES = {agent_pb2.MOVE_TARGETS_ALL: "all", agent_pb2.MOVE_TARGETS_NEIGHBORS: "neighbors"}
 
 
 def planner_overrides_from_proto(r: agent_pb2.CreatePlannerRequest) -> dict:
@@ -168,7 +170,8 @@ def planner_overrides_from_proto(r: agent_pb2.CreatePlannerRequest) -> dict:
     if r.HasField("planning_time"):
         s = r.planning_time.ToNanoseconds() / 1e9
         out["planning_time"] = s
-    for key in ("num_sims", "max_depth", "discount", "exploration_const", "find_facing_tol_deg"):
+    for key in ("num_sims", "max_depth", "discount", "exploration_const", "find_facing_tol_deg", "min_sims",
+                "check_sims", "stop_stable", "stop_gap", "look_directions", "find_needs_detection"):
         if r.HasField(key):
             v = getattr(r, key)
             if isinstance(v, float) and not np.isfinite(v):
@@ -176,8 +179,14 @@ def planner_overrides_from_proto(r: agent_pb2.CreatePlannerRequest) -> dict:
             out[key] = v
     if r.HasField("rollout_policy"):
         if r.rollout_policy not in ROLLOUT_NAMES:
-            raise InvalidInputError("rollout_policy must be ROLLOUT_POLICY_HEURISTIC or ROLLOUT_POLICY_RANDOM")
+            raise InvalidInputError("rollout_policy must be ROLLOUT_POLICY_HEURISTIC, _RANDOM or _TARGET")
         out["rollout_policy"] = ROLLOUT_NAMES[r.rollout_policy]
+    if r.HasField("move_to"):
+        if r.move_to not in MOVE_TARGET_NAMES:
+            raise InvalidInputError("move_to must be MOVE_TARGETS_ALL or MOVE_TARGETS_NEIGHBORS")
+        out["move_to"] = MOVE_TARGET_NAMES[r.move_to]
+    if len(r.mr_levels):
+        out["mr_levels"] = tuple(int(x) for x in r.mr_levels)
     return out
 
 

@@ -5,8 +5,8 @@ with ``octree_size * res`` covering the region's largest side; camera and
 detector from the scene; the view graph's reachable box from ``robot.reach``;
 the prior per object from ``prior``: ``uniform``, ``occupancy`` (the thesis'
 occupancy-based prior), or ``groundtruth`` (the trial's true positions); the
-scene's ``robot.speed`` as the agent's ``motion`` speeds when the agent config
-has that section.
+scene's ``robot.speed`` as the agent's ``motion`` speeds and its ``robot.base``
+(a mobile base's radius, height and floor) as the agent's ``motion.base``.
 
 The detector rates the agent is given are :func:`agent_rates`: a ``genmos sim
 --agent-true-positive / --agent-false-positive`` flag, else the scene's
@@ -103,8 +103,12 @@ def agent_config_dict(scene: Scene, positions: dict[str, np.ndarray] | None, pri
         "motion": {"linear_speed": float(scene.linear_speed), "angular_speed": float(scene.angular_speed)},
         "seed": int(seed),
     }
-    if "motion" in AgentConfig.model_fields:  # the planner prices Moves at the robot's speeds
+    if "motion" in AgentConfig.model_fields:  # the planner prices Moves at the robot's speeds, along its paths
         cfg["motion"] = {"linear_speed": float(scene.linear_speed), "angular_speed": float(scene.angular_speed)}
+        if scene.base.type == "mobile":
+            cfg["motion"].update(base="mobile", base_radius=float(scene.base.radius),
+                                 base_height=float(scene.base.height - scene.base.floor),
+                                 floor_z=float(scene.base.floor))
     if planner:
         cfg["planner"] = dict(planner)
     return cfg

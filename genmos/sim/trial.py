@@ -25,7 +25,7 @@ from genmos.sim.scene import Scene, place_objects
 
 RESULT_KEYS = ("scene", "planner", "prior", "seed", "success", "found", "num_objects", "false_finds", "steps",
                "path_length_m", "planning_time_s", "total_time_s", "motion_time_s", "failed_moves",
-               "false_find_reasons", "agent_true_positive", "agent_false_positive", "reason")
+               "false_find_reasons", "agent_true_positive", "agent_false_positive", "reason", "clock")
 
 
 @dataclass
@@ -43,6 +43,7 @@ class TrialSpec:
     agent_true_positive: float | None = None  # the agent's detector model (None: scene's agent_detector / true)
     agent_false_positive: float | None = None
     place: str | None = None  # "surface" | "free": replaces every object's placement (None: the scene's)
+    clock: str = "wall"  # "wall" | "cpu": how planning and update time are counted (see run_trial)
 
 
 @dataclass
@@ -130,9 +131,18 @@ def run_trial(client, scene: Scene, spec: TrialSpec, seed: int, trial: int = 0, 
     ``scene.budget_s``. ``success`` = every target correctly found within the budget. A move the
     robot declines (unreachable goal) is reported aborted and the loop plans again (the budget and
     ``max_steps`` still bound the trial).
+
+    ``spec.clock``: ``wall`` counts planning and update as the wall time of the RPCs; ``cpu``
+    counts the CPU seconds this process spent during them (``time.process_time``: client, gRPC
+    and, with a server started in this process, the server's work), so a loaded machine does
+    not lengthen the trial. ``cpu`` needs the server in this process (see :func:`connect`).
     """
+    import time
+
     from genmos.client.loop import SearchLoop
 
+    if spec.clock not in ("wall", "cpu"):
+        raise InvalidConfigError(f"clock must be 'wall' or 'cpu', got {spec.clock!r}")
     scene = with_placement(scene, spec.place)
     positions = place_objects(scene, seed, trial)
     world = SimWorld(scene, positions, res=spec.res)
@@ -145,7 +155,8 @@ def run_trial(client, scene: Scene, spec: TrialSpec, seed: int, trial: int = 0, 
     if keep_agent:
         loop_kwargs["keep_agent"] = True
     loop = SearchLoop(client, robot, robot_id, config_yaml, planner={"type": spec.planner, **spec.planner_params},
-                      clock=lambda: loop.planning_time_s + loop.update_time_s + robot.motion_time_s, **loop_kwargs)
+                      clock=lambda: loop.planning_time_s + loop.update_time_s + robot.motion_time_s,
+                      timer=time.process_time if spec.clock == "cpu" else time.perf_counter, **loop_kwargs)
     result = loop.run()
     found = [i for i in scene.object_ids if i in set(result.found)]
     total = float(result.planning_time_s + result.update_time_s + robot.motion_time_s)
@@ -169,6 +180,7 @@ def run_trial(client, scene: Scene, spec: TrialSpec, seed: int, trial: int = 0, 
         "agent_true_positive": rates[0],
         "agent_false_positive": rates[1],
         "reason": result.reason,
+        "clock": spec.clock,
     }
     return TrialOutcome(record, robot, result, config_yaml, positions)
 

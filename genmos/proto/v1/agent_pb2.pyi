@@ -35,6 +35,13 @@ class RolloutPolicy(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     ROLLOUT_POLICY_UNSPECIFIED: _ClassVar[RolloutPolicy]
     ROLLOUT_POLICY_HEURISTIC: _ClassVar[RolloutPolicy]
     ROLLOUT_POLICY_RANDOM: _ClassVar[RolloutPolicy]
+    ROLLOUT_POLICY_TARGET: _ClassVar[RolloutPolicy]
+
+class MoveTargets(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    MOVE_TARGETS_UNSPECIFIED: _ClassVar[MoveTargets]
+    MOVE_TARGETS_ALL: _ClassVar[MoveTargets]
+    MOVE_TARGETS_NEIGHBORS: _ClassVar[MoveTargets]
 
 class ServerEventType(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
@@ -56,6 +63,10 @@ PLANNER_TYPE_MR_POUCT: PlannerType
 ROLLOUT_POLICY_UNSPECIFIED: RolloutPolicy
 ROLLOUT_POLICY_HEURISTIC: RolloutPolicy
 ROLLOUT_POLICY_RANDOM: RolloutPolicy
+ROLLOUT_POLICY_TARGET: RolloutPolicy
+MOVE_TARGETS_UNSPECIFIED: MoveTargets
+MOVE_TARGETS_ALL: MoveTargets
+MOVE_TARGETS_NEIGHBORS: MoveTargets
 SERVER_EVENT_TYPE_UNSPECIFIED: ServerEventType
 SERVER_EVENT_TYPE_STATUS: ServerEventType
 SERVER_EVENT_TYPE_REQUEST_UPDATE_SEARCH_REGION: ServerEventType
@@ -106,7 +117,7 @@ class UpdateSearchRegionResponse(_message.Message):
     def __init__(self, state: _Optional[_Union[AgentState, str]] = ..., created: _Optional[bool] = ..., num_points: _Optional[int] = ..., num_points_inside: _Optional[int] = ..., warnings: _Optional[_Iterable[str]] = ...) -> None: ...
 
 class CreatePlannerRequest(_message.Message):
-    __slots__ = ("robot_id", "type", "planning_time", "num_sims", "max_depth", "discount", "exploration_const", "rollout_policy", "find_facing_tol_deg")
+    __slots__ = ("robot_id", "type", "planning_time", "num_sims", "max_depth", "discount", "exploration_const", "rollout_policy", "find_facing_tol_deg", "min_sims", "check_sims", "stop_stable", "stop_gap", "move_to", "look_directions", "find_needs_detection", "mr_levels")
     ROBOT_ID_FIELD_NUMBER: _ClassVar[int]
     TYPE_FIELD_NUMBER: _ClassVar[int]
     PLANNING_TIME_FIELD_NUMBER: _ClassVar[int]
@@ -116,6 +127,14 @@ class CreatePlannerRequest(_message.Message):
     EXPLORATION_CONST_FIELD_NUMBER: _ClassVar[int]
     ROLLOUT_POLICY_FIELD_NUMBER: _ClassVar[int]
     FIND_FACING_TOL_DEG_FIELD_NUMBER: _ClassVar[int]
+    MIN_SIMS_FIELD_NUMBER: _ClassVar[int]
+    CHECK_SIMS_FIELD_NUMBER: _ClassVar[int]
+    STOP_STABLE_FIELD_NUMBER: _ClassVar[int]
+    STOP_GAP_FIELD_NUMBER: _ClassVar[int]
+    MOVE_TO_FIELD_NUMBER: _ClassVar[int]
+    LOOK_DIRECTIONS_FIELD_NUMBER: _ClassVar[int]
+    FIND_NEEDS_DETECTION_FIELD_NUMBER: _ClassVar[int]
+    MR_LEVELS_FIELD_NUMBER: _ClassVar[int]
     robot_id: str
     type: PlannerType
     planning_time: _duration_pb2.Duration
@@ -125,7 +144,15 @@ class CreatePlannerRequest(_message.Message):
     exploration_const: float
     rollout_policy: RolloutPolicy
     find_facing_tol_deg: float
-    def __init__(self, robot_id: _Optional[str] = ..., type: _Optional[_Union[PlannerType, str]] = ..., planning_time: _Optional[_Union[datetime.timedelta, _duration_pb2.Duration, _Mapping]] = ..., num_sims: _Optional[int] = ..., max_depth: _Optional[int] = ..., discount: _Optional[float] = ..., exploration_const: _Optional[float] = ..., rollout_policy: _Optional[_Union[RolloutPolicy, str]] = ..., find_facing_tol_deg: _Optional[float] = ...) -> None: ...
+    min_sims: int
+    check_sims: int
+    stop_stable: int
+    stop_gap: float
+    move_to: MoveTargets
+    look_directions: int
+    find_needs_detection: bool
+    mr_levels: _containers.RepeatedScalarFieldContainer[int]
+    def __init__(self, robot_id: _Optional[str] = ..., type: _Optional[_Union[PlannerType, str]] = ..., planning_time: _Optional[_Union[datetime.timedelta, _duration_pb2.Duration, _Mapping]] = ..., num_sims: _Optional[int] = ..., max_depth: _Optional[int] = ..., discount: _Optional[float] = ..., exploration_const: _Optional[float] = ..., rollout_policy: _Optional[_Union[RolloutPolicy, str]] = ..., find_facing_tol_deg: _Optional[float] = ..., min_sims: _Optional[int] = ..., check_sims: _Optional[int] = ..., stop_stable: _Optional[int] = ..., stop_gap: _Optional[float] = ..., move_to: _Optional[_Union[MoveTargets, str]] = ..., look_directions: _Optional[int] = ..., find_needs_detection: _Optional[bool] = ..., mr_levels: _Optional[_Iterable[int]] = ...) -> None: ...
 
 class CreatePlannerResponse(_message.Message):
     __slots__ = ("state", "type")

@@ -283,10 +283,12 @@ class SearchAgent:
         return pm
 
     def _base_can_stand(self, points_world: np.ndarray) -> np.ndarray:
-        """bool (N,): a mobile base can stand under each camera position (always True for a free base)."""
+        """bool (N,): a mobile base can stand under each camera position and drive there from the
+        robot's position (always True for a free base)."""
         if self.config.motion.base != "mobile":
             return np.ones(len(points_world), dtype=bool)
-        return self.path_map().reachable_cells(self.region.world_to_grid_coords(points_world))
+        robot = self.region.world_to_grid_coords(self._pose[None, :3])[0]
+        return self.path_map().reachable_cells(self.region.world_to_grid_coords(points_world), from_grid=robot)
 
     def _resample_graph(self) -> None:
         self.graph = sample_view_graph(

@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 _MAX_3D_CELLS = 32**3
 
@@ -69,6 +69,7 @@ class PathMap:
             self.blocked = inf.reshape(s, f, s, f, s, f).any(axis=(1, 3, 5)) if level else np.asarray(inf)
         self.shape = self.blocked.shape
         self._graph = _grid_graph(~self.blocked.ravel(), self.shape)
+        self._labels = None  # connected component of every cell (computed on first use)
 
     def _cells(self, positions_grid: np.ndarray) -> np.ndarray:
         """(K, D) int cell of each grid position on this map's grid (clipped inside)."""
@@ -77,10 +78,20 @@ class PathMap:
         c = np.floor(p / float(1 << self.level)).astype(np.int64)
         return np.clip(c, 0, np.asarray(self.shape) - 1)
 
-    def reachable_cells(self, positions_grid: np.ndarray) -> np.ndarray:
-        """bool (K,): the base may stand at each grid position (its cell is not blocked)."""
+    def reachable_cells(self, positions_grid: np.ndarray, from_grid=None) -> np.ndarray:
+        """bool (K,): the base may stand at each grid position (its cell is not blocked) and, with
+        ``from_grid`` (a grid position, e.g. the robot's), a path joins it to that position."""
         c = self._cells(positions_grid)
-        return ~self.blocked[tuple(c.T)]
+        ok = ~self.blocked[tuple(c.T)]
+        if from_grid is not None and ok.any():
+            if self._labels is None:
+                self._labels = connected_components(self._graph, directed=False)[1].reshape(self.shape)
+            start = self._cells(np.asarray(from_grid, dtype=float).reshape(1, 3))[0]
+            if self.blocked[tuple(start)] and not self.blocked.all():  # leaves through the nearest free cell
+                _, idx = ndimage.distance_transform_edt(self.blocked, return_indices=True)
+                start = idx[(slice(None), *start)]
+            ok &= self._labels[tuple(c.T)] == self._labels[tuple(start)]
+        return ok
 
     def _segment_clear(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """bool (P,): the straight segments a[p] -> b[p] (map-grid cell units) cross no blocked cell."""

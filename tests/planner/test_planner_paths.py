@@ -104,3 +104,63 @@ def test_robot_inside_the_grown_obstacle_leaves_through_the_nearest_free_cell():
     d = pm.distances(np.array([robot, [13.5, 8.5, 6.5]]), snap=0)
     assert np.isfinite(d[0, 1]) and d[0, 1] >= 0.3 - 1e-9
     assert np.isinf(pm.distances(np.array([[13.5, 8.5, 6.5], robot]), snap=None)[0, 1])
+
+
+# --- the agent uses the path map --------------------------------------------------------------
+from planner_helpers import make_agent, two_tables_config  # noqa: E402
+
+from genmos.config import PlannerConfig  # noqa: E402
+
+_TABLE_TOPS = [((-1.2, -1.2, 0.65), (-0.4, -0.3, 0.75)), ((0.4, 0.3, 0.65), (1.2, 1.2, 0.75))]
+
+
+def _mobile_config(**motion):
+    cfg = two_tables_config("occupancy")
+    cfg["motion"] = {"base": "mobile", "base_radius": 0.2, "base_height": 0.8, "floor_z": 0.05, **motion}
+    cfg["view_graph"] = {**cfg["view_graph"], "reach_min": [-1.5, -1.5, 0.3], "reach_max": [1.5, 1.5, 1.6]}
+    return cfg
+
+
+def _under_a_table_top(p):
+    return any(lo[0] - 0.2 <= p[0] <= hi[0] + 0.2 and lo[1] - 0.2 <= p[1] <= hi[1] + 0.2 for lo, hi in _TABLE_TOPS)
+
+
+def test_mobile_agent_samples_only_positions_its_base_can_reach():
+    agent = make_agent(_mobile_config())
+    agent.set_planner(PlannerConfig(num_sims=50))
+    agent.prepare_planning()
+    nodes = agent.graph.positions_world[1:]  # node 0 is where the robot already is
+    assert len(nodes) >= 5
+    # the base (0.2 m radius) cannot stand within 0.2 m of a table top's footprint (the tops are
+    # at 0.65-0.75 m, inside the 0.8 m band), nor cross the separating board
+    assert not any(_under_a_table_top(p) for p in nodes)
+    pm = agent.path_map()
+    d = agent.problem.dist_m
+    for a in range(agent.graph.num_nodes):
+        for b in range(agent.graph.num_nodes):
+            if a != b and b not in agent.problem.unreachable:
+                pa, pb = agent.graph.positions_grid[a], agent.graph.positions_grid[b]
+                assert d[a][b] >= np.linalg.norm(pa - pb) * 0.1 - 1e-9  # never shorter than straight
+    want = pm.distances(agent.graph.positions_grid, snap=agent.robot_node)
+    np.testing.assert_allclose(np.asarray(d), want, rtol=0, atol=1e-9)
+    # the separating board and the second table's grown footprint cut the floor in two: the
+    # sampler kept only the robot's side (x > 0, where it stands at (0.8, -0.8))
+    assert np.isfinite(want).all() and not agent.problem.unreachable
+    assert (nodes[:, 0] > 0).all()
+    far_side = agent.region.world_to_grid_coords(np.array([[-0.8, 0.3, 1.0], [0.8, -0.2, 1.0]]))
+    robot = agent.region.world_to_grid_coords(agent.camera_pose7[None, :3])[0]
+    assert pm.reachable_cells(far_side, from_grid=robot).tolist() == [False, True]
+    assert pm.reachable_cells(far_side).tolist() == [True, True]
+
+
+def test_planned_move_cost_uses_the_path_length():
+    agent = make_agent(_mobile_config())
+    agent.set_planner(PlannerConfig(type="greedy"))
+    move = agent.plan()
+    n = move.node_id
+    m = agent.config.motion
+    dist = agent.problem.dist_m[agent.robot_node][n]
+    view = agent.problem.views[n][move.action.look]
+    want = agent.reward.step_cost + agent.reward.cost_per_s * (
+        dist / m.linear_speed + agent.robot_view.rotation_to(view) / m.angular_speed)
+    assert move.expected_cost == pytest.approx(want)

@@ -24,6 +24,10 @@ reward:
 motion:
   linear_speed: 0.4          # m/s, MOVO's base in a room
   angular_speed: 0.6         # rad/s, base turn / pan-tilt head
+  base: mobile               # the head camera rides the base: paths go around furniture footprints
+  base_radius: 0.35          # m, MOVO's base footprint
+  base_height: 0.6           # m, furniture up to this height blocks the base (tables do)
+  floor_z: 0.0               # the map frame's floor
 planner:
   type: pouct
   planning_time: 1.0

@@ -29,6 +29,8 @@ reward:
 motion:
   linear_speed: 0.7          # m/s, Spot walking in a cluttered room
   angular_speed: 0.8         # rad/s, body turn + gripper camera rotation
+  base: free                 # the arm holds the gripper camera over furniture; for a body-camera
+                             # search set mobile, base_radius 0.55 and floor_z (vision frame) per site
 planner:
   type: pouct
   planning_time: 1.0         # real robot: 1 s of thinking per step

@@ -386,6 +386,10 @@ class PlannerConfig(_Strict):
         "neighbors", description="POUCT Move targets: the node's graph neighbours (thesis), or every graph node"
     )
     look_directions: Int = Field(3, ge=1, le=16, description="belief-chosen look directions per view position")
+    one_step_tiebreak: bool = Field(
+        True, description="when no root action is clear (lead < stop_gap x r_find_correct), take the Move of best "
+        "one-step value among those within that gap of the best"
+    )
     mr_levels: tuple[Int, ...] = Field(
         (0, 1, 2), min_length=1, max_length=8, description="octree levels of MR-POUCT's abstract problems"
     )

@@ -72,7 +72,7 @@ _MOVE_TARGETS = {"all": agent_pb2.MOVE_TARGETS_ALL, "neighbors": agent_pb2.MOVE_
 _INT_PARAMS = ("num_sims", "max_depth", "min_sims", "check_sims", "stop_stable", "look_directions")
 _PLANNER_PARAMS = ("planning_time", "num_sims", "max_depth", "discount", "exploration_const",
                    "rollout_policy", "find_facing_tol_deg", "min_sims", "check_sims", "stop_stable", "stop_gap",
-                   "move_to", "look_directions", "find_needs_detection", "mr_levels")
+                   "move_to", "look_directions", "find_needs_detection", "mr_levels", "one_step_tiebreak")
 _STATUS = {"finished": observation_pb2.ACTION_STATUS_FINISHED, "aborted": observation_pb2.ACTION_STATUS_ABORTED}
 _EVENT_NAMES = {
     agent_pb2.SERVER_EVENT_TYPE_STATUS: "status",
@@ -393,7 +393,8 @@ class GenMOSClient:
         """CreatePlanner: ``type`` ("pouct" | "mr-pouct" | "greedy" | "random", None = the config's) and overrides of
         the config's planner keys (``PlannerConfig``: planning_time s, num_sims, max_depth, discount,
         exploration_const, rollout_policy, find_facing_tol_deg, min_sims, check_sims, stop_stable,
-        stop_gap, move_to, look_directions, find_needs_detection, mr_levels). Returns the planner type in use."""
+        stop_gap, move_to, look_directions, find_needs_detection, mr_levels, one_step_tiebreak). Returns the
+        planner type in use."""
         unknown = sorted(set(params) - set(_PLANNER_PARAMS))
         if unknown:
             raise ValueError(f"unknown planner parameters {unknown}; known: {list(_PLANNER_PARAMS)}")
@@ -415,8 +416,8 @@ class GenMOSClient:
                 if value not in _MOVE_TARGETS:
                     raise ValueError(f"move_to must be one of {sorted(_MOVE_TARGETS)}, got {value!r}")
                 req.move_to = _MOVE_TARGETS[value]
-            elif key == "find_needs_detection":
-                req.find_needs_detection = bool(value)
+            elif key in ("find_needs_detection", "one_step_tiebreak"):
+                setattr(req, key, bool(value))
             elif key == "mr_levels":
                 req.mr_levels.extend(int(x) for x in value)
             elif key in _INT_PARAMS:

@@ -189,6 +189,8 @@ class POUCTPlanner:
                 best, best_v = a, v
         if best is None:
             best = next(iter(self._searches[0].agent.tree.children))
+        elif c.one_step_tiebreak and not best.is_find:
+            best = self._break_flat_root(agent, best, best_v)
         total = sum(s.sims for s in self._searches)
         full = sum(budgets) if c.num_sims else None
         self.last_stats = {
@@ -198,6 +200,21 @@ class POUCTPlanner:
             "stopped_early": bool(all(s.done for s in self._searches) and (full is None or total < full)),
         }
         return best
+
+    def _break_flat_root(self, agent, best: MosAction, best_v: float) -> MosAction:
+        """``best``, unless the root is flat: then the Move of highest :func:`one_step_value` among the
+        visited root Moves (of every search) whose value is within ``stop_gap x r_find_correct`` of
+        ``best_v``. With thin belief everywhere the returns of every first Move are alike, and the
+        cheapest one (looking again along the view just seen) would win by noise."""
+        p: SearchProblem = agent.problem
+        gap = self.config.stop_gap * p.reward.r_find_correct
+        near = {a for s in self._searches for a, q in s.agent.tree.children.items()
+                if q.num_visits > 0 and not a.is_find and q.value >= best_v - gap}
+        if len(near) <= 1:
+            return best
+        scored = sorted(near, key=lambda a: (-one_step_value(p, agent.robot_node, agent.robot_view, agent.found_mask,
+                                                             a, self.config.discount), a.name))
+        return scored[0]
 
     def action_values(self) -> dict[str, tuple[int, float]]:
         """{action name: (visits, value)} at the root of the (first) tree of the last plan (diagnostics)."""
@@ -303,6 +320,16 @@ def best_cell(agent, rnd: random.Random) -> int:
         tied |= g >= thr
     cells = np.flatnonzero(tied)
     return int(cells[int(rnd.random() * cells.size)])
+
+
+def one_step_value(p: SearchProblem, node: int, view, found: int, action: MosAction, discount: float) -> float:
+    """Value of ``action`` (a Move) followed by a Find on detection, from the planning-time belief:
+    ``discount x r_find_correct x sum_j mass_j x p_detect_j`` over the unfound objects j (``mass_j`` =
+    the belief of j the Move's view sees) minus the Move's cost."""
+    masses = p.masses[action.node][action.look]
+    gain = sum(m * p.cameras[j].p_detect for j, m in enumerate(masses) if not found >> j & 1)
+    return (discount * p.reward.r_find_correct * gain
+            - p.move_cost(node, view, action.node, p.views[action.node][action.look]))
 
 
 def _mr_pouct(config: PlannerConfig, rng: np.random.Generator):

@@ -171,7 +171,8 @@ def planner_overrides_from_proto(r: agent_pb2.CreatePlannerRequest) -> dict:
         s = r.planning_time.ToNanoseconds() / 1e9
         out["planning_time"] = s
     for key in ("num_sims", "max_depth", "discount", "exploration_const", "find_facing_tol_deg", "min_sims",
-                "check_sims", "stop_stable", "stop_gap", "look_directions", "find_needs_detection"):
+                "check_sims", "stop_stable", "stop_gap", "look_directions", "find_needs_detection",
+                "one_step_tiebreak"):
         if r.HasField(key):
             v = getattr(r, key)
             if isinstance(v, float) and not np.isfinite(v):

@@ -133,8 +133,13 @@ def _two_sided(values, seed, **budget):
     p = SearchProblem(S, nodes, [[1, 2], [0], [0]], vis, [CameraModel(60.0, 1.0, 0.5, 3.0, 0.9)], RewardConfig(),
                       0.1, random.Random(0))
     left, right = View.toward(-1, 0, 0), View.toward(1, 0, 0)
-    p.set_views([[left, right], [left], [right]], [[[0.5], [0.5]], [[0.5]], [[0.5]]])
+    views = [[left, right], [left], [right]]
     belief = OctreeBelief(S, values=values)
+    prob = belief.prob_grid(0).ravel()
+    # masses[n][k]: the belief each view sees (as the agent computes them before planning)
+    masses = [[[sum(float(prob[c]) for c in range(S**3) if p.in_view(n, v, 0, c))] for v in vs]
+              for n, vs in enumerate(views)]
+    p.set_views(views, masses)
     agent = SimpleNamespace(problem=p, planning_beliefs=lambda: [belief], robot_node=0,
                             robot_view=View.toward(0, 1, 0), found_mask=0, last_detected=0, done=False)
     planner = POUCTPlanner(PlannerConfig(**budget), np.random.default_rng(seed))
@@ -243,3 +248,43 @@ def test_a_find_the_robot_rejects_lowers_the_belief_at_the_declared_location():
     far_after = float(agent.beliefs[oid].prob(far)[0])
     assert after < 0.1 * before and far_after > far_before  # mass moved away from the declared cell
     assert after / far_after == pytest.approx(1e-3 * before / far_before, rel=1e-6)  # the 1e-3 factor
+
+
+def test_flat_root_takes_the_move_of_best_one_step_value():
+    """One target, equally likely in two cells, one seen by node 1's view, one by node 2's, both
+    0.25 m away; node 2's view (straight up) needs the larger turn. With every root Move within the
+    gap, the tie-break takes the Move of higher one-step value; without it, the tree's argmax."""
+    from types import SimpleNamespace
+
+    from genmos.config import RewardConfig
+    from genmos.octree.belief import OctreeBelief
+    from genmos.planner.planners import POUCTPlanner, one_step_value
+    from genmos.planner.pomdp import CameraModel, SearchProblem, View
+
+    S = 8
+    nodes = [(4.0, 4.0, 4.0), (1.5, 4.0, 4.0), (4.0, 4.0, 6.5)]
+    p = SearchProblem(S, nodes, [[1, 2], [0], [0]], [bytearray([1]) * S**3] * 3,
+                      [CameraModel(60.0, 1.0, 0.5, 3.0, 0.9)], RewardConfig(), 0.1, random.Random(0))
+    left, up = View.toward(-1, 0, 0), View.toward(0, 0, 1)
+    values = np.zeros((S, S, S))
+    values[0, 4, 4] = values[4, 4, 7] = 1.0
+    belief = OctreeBelief(S, values=values)
+    prob = belief.prob_grid(0).ravel()
+    views = [[View.toward(0, 1, 0)], [left], [up]]
+    masses = [[[sum(float(prob[c]) for c in range(S**3) if p.in_view(n, v, 0, c))] for v in vs]
+              for n, vs in enumerate(views)]
+    assert masses[1][0][0] == pytest.approx(0.5) and masses[2][0][0] == pytest.approx(0.5)
+    p.set_views(views, masses)
+    agent = SimpleNamespace(problem=p, planning_beliefs=lambda: [belief], robot_node=0, robot_view=views[0][0],
+                            found_mask=0, last_detected=0, done=False)
+    one = {n: one_step_value(p, 0, views[0][0], 0, p.move_action(n), 0.95) for n in (1, 2)}
+    assert one[1] > one[2]  # same mass and distance, smaller turn
+    for seed in range(4):
+        wide = POUCTPlanner(PlannerConfig(num_sims=200, stop_stable=0, stop_gap=100.0), np.random.default_rng(seed))
+        # every root Move is "near" the best with a gap of 100 x r_find: the one-step best wins
+        assert wide.plan(agent).name == "move-1"
+        pure = POUCTPlanner(PlannerConfig(num_sims=200, stop_stable=0, one_step_tiebreak=False),
+                            np.random.default_rng(seed))
+        a = pure.plan(agent)
+        vals = {k: v for k, (n, v) in pure.action_values().items() if n}
+        assert a.name == max(vals, key=vals.get)  # without the tie-break: the tree's argmax

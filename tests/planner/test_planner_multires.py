@@ -62,7 +62,7 @@ def test_abstract_in_view_is_the_belief_weighted_majority_of_ground_cells():
 
 def test_mr_pouct_picks_the_highest_value_root_action_over_its_levels():
     agent = _agent(seed=3)
-    cfg = PlannerConfig(type="mr-pouct", num_sims=150, mr_levels=(0, 1, 2), stop_stable=0)
+    cfg = PlannerConfig(type="mr-pouct", num_sims=150, mr_levels=(0, 1, 2), stop_stable=0, one_step_tiebreak=False)
     agent.set_planner(cfg)
     planned = agent.plan()
     pl = agent.planner

@@ -66,6 +66,9 @@ def _problem(vis0, vis1, p_detect=0.9, num_objects=1):
 
 
 def _plan(agent, num_sims, seed=0, **kw):
+    # the tree's own choice (the argmax of the estimated values), which the hand solution checks;
+    # the one-step tie-break among near-equal roots is tested in test_planner_matched.py
+    kw.setdefault("one_step_tiebreak", False)
     cfg = PlannerConfig(num_sims=num_sims, stop_stable=0, max_depth=10, discount=0.95, **kw)
     planner = POUCTPlanner(cfg, np.random.default_rng(seed))
     action = planner.plan(agent)

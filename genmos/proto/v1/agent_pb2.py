@@ -28,23 +28,23 @@ from google.protobuf import duration_pb2 as google_dot_protobuf_dot_duration__pb
 from google.protobuf import timestamp_pb2 as google_dot_protobuf_dot_timestamp__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x15genmos/v1/agent.proto\x12\tgenmos.v1\x1a\x18genmos/v1/geometry.proto\x1a\x1egoogle/protobuf/duration.proto\x1a\x1fgoogle/protobuf/timestamp.proto\";\n\x12\x43reateAgentRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\x12\x13\n\x0b\x63onfig_yaml\x18\x02 \x01(\t\"O\n\x13\x43reateAgentResponse\x12$\n\x05state\x18\x01 \x01(\x0e\x32\x15.genmos.v1.AgentState\x12\x12\n\nobject_ids\x18\x02 \x03(\t\"\xb5\x01\n\x19UpdateSearchRegionRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\x12$\n\x05\x63loud\x18\x02 \x01(\x0b\x32\x15.genmos.v1.PointCloud\x12$\n\x0b\x63\x61mera_pose\x18\x03 \x01(\x0b\x32\x0f.genmos.v1.Pose\x12&\n\rregion_center\x18\x04 \x01(\x0b\x32\x0f.genmos.v1.Vec3\x12\x12\n\nrequest_id\x18\x05 \x01(\t\"\x94\x01\n\x1aUpdateSearchRegionResponse\x12$\n\x05state\x18\x01 \x01(\x0e\x32\x15.genmos.v1.AgentState\x12\x0f\n\x07\x63reated\x18\x02 \x01(\x08\x12\x12\n\nnum_points\x18\x03 \x01(\r\x12\x19\n\x11num_points_inside\x18\x04 \x01(\r\x12\x10\n\x08warnings\x18\x05 \x03(\t\"\x8b\x06\n\x14\x43reatePlannerRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\x12)\n\x04type\x18\x02 \x01(\x0e\x32\x16.genmos.v1.PlannerTypeH\x00\x88\x01\x01\x12\x30\n\rplanning_time\x18\x03 \x01(\x0b\x32\x19.google.protobuf.Duration\x12\x15\n\x08num_sims\x18\x04 \x01(\rH\x01\x88\x01\x01\x12\x16\n\tmax_depth\x18\x05 \x01(\rH\x02\x88\x01\x01\x12\x15\n\x08\x64iscount\x18\x06 \x01(\x01H\x03\x88\x01\x01\x12\x1e\n\x11\x65xploration_const\x18\x07 \x01(\x01H\x04\x88\x01\x01\x12\x35\n\x0erollout_policy\x18\x08 \x01(\x0e\x32\x18.genmos.v1.RolloutPolicyH\x05\x88\x01\x01\x12 \n\x13\x66ind_facing_tol_deg\x18\t \x01(\x01H\x06\x88\x01\x01\x12\x15\n\x08min_sims\x18\n \x01(\rH\x07\x88\x01\x01\x12\x17\n\ncheck_sims\x18\x0b \x01(\rH\x08\x88\x01\x01\x12\x18\n\x0bstop_stable\x18\x0c \x01(\rH\t\x88\x01\x01\x12\x15\n\x08stop_gap\x18\r \x01(\x01H\n\x88\x01\x01\x12,\n\x07move_to\x18\x0e \x01(\x0e\x32\x16.genmos.v1.MoveTargetsH\x0b\x88\x01\x01\x12\x1c\n\x0flook_directions\x18\x0f \x01(\rH\x0c\x88\x01\x01\x12!\n\x14\x66ind_needs_detection\x18\x10 \x01(\x08H\r\x88\x01\x01\x12\x11\n\tmr_levels\x18\x11 \x03(\rB\x07\n\x05_typeB\x0b\n\t_num_simsB\x0c\n\n_max_depthB\x0b\n\t_discountB\x14\n\x12_exploration_constB\x11\n\x0f_rollout_policyB\x16\n\x14_find_facing_tol_degB\x0b\n\t_min_simsB\r\n\x0b_check_simsB\x0e\n\x0c_stop_stableB\x0b\n\t_stop_gapB\n\n\x08_move_toB\x12\n\x10_look_directionsB\x17\n\x15_find_needs_detection\"c\n\x15\x43reatePlannerResponse\x12$\n\x05state\x18\x01 \x01(\x0e\x32\x15.genmos.v1.AgentState\x12$\n\x04type\x18\x02 \x01(\x0e\x32\x16.genmos.v1.PlannerType\"\x81\x01\n\x17GetObjectBeliefsRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\x12\x12\n\nobject_ids\x18\x02 \x03(\t\x12\x0f\n\x05top_k\x18\x03 \x01(\rH\x00\x12\x13\n\tthreshold\x18\x04 \x01(\x01H\x00\x12\r\n\x05level\x18\x05 \x01(\rB\x0b\n\tselection\"d\n\x0cObjectBelief\x12\x11\n\tobject_id\x18\x01 \x01(\t\x12#\n\x06voxels\x18\x02 \x01(\x0b\x32\x13.genmos.v1.VoxelSet\x12\r\n\x05probs\x18\x03 \x01(\x0c\x12\r\n\x05\x66ound\x18\x04 \x01(\x08\"D\n\x18GetObjectBeliefsResponse\x12(\n\x07\x62\x65liefs\x18\x01 \x03(\x0b\x32\x17.genmos.v1.ObjectBelief\")\n\x15GetRobotBeliefRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\"\xe9\x01\n\x16GetRobotBeliefResponse\x12$\n\x0b\x63\x61mera_pose\x18\x01 \x01(\x0b\x32\x0f.genmos.v1.Pose\x12\r\n\x05\x66ound\x18\x02 \x03(\t\x12$\n\x05state\x18\x03 \x01(\x0e\x32\x15.genmos.v1.AgentState\x12\x18\n\x10\x61\x63tion_in_flight\x18\x04 \x01(\t\x12\x17\n\x0fnum_graph_nodes\x18\x05 \x01(\r\x12\x13\n\x0bgraph_nodes\x18\x06 \x01(\x0c\x12\x17\n\x0fnum_graph_edges\x18\x07 \x01(\r\x12\x13\n\x0bgraph_edges\x18\x08 \x01(\x0c\"&\n\x12\x44\x65leteAgentRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\"\x15\n\x13\x44\x65leteAgentResponse\"\x0e\n\x0cResetRequest\"$\n\rResetResponse\x12\x13\n\x0bnum_deleted\x18\x01 \x01(\r\"\'\n\x13ListenServerRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\"\xa1\x01\n\x14ListenServerResponse\x12(\n\x04time\x18\x01 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\x12(\n\x04type\x18\x02 \x01(\x0e\x32\x1a.genmos.v1.ServerEventType\x12$\n\x05state\x18\x03 \x01(\x0e\x32\x15.genmos.v1.AgentState\x12\x0f\n\x07message\x18\x04 \x01(\t*\xae\x01\n\nAgentState\x12\x1b\n\x17\x41GENT_STATE_UNSPECIFIED\x10\x00\x12\x17\n\x13\x41GENT_STATE_CREATED\x10\x01\x12\x15\n\x11\x41GENT_STATE_READY\x10\x02\x12\x1b\n\x17\x41GENT_STATE_PLANNER_SET\x10\x03\x12 \n\x1c\x41GENT_STATE_ACTION_IN_FLIGHT\x10\x04\x12\x14\n\x10\x41GENT_STATE_DONE\x10\x05*\x90\x01\n\x0bPlannerType\x12\x1c\n\x18PLANNER_TYPE_UNSPECIFIED\x10\x00\x12\x16\n\x12PLANNER_TYPE_POUCT\x10\x01\x12\x17\n\x13PLANNER_TYPE_GREEDY\x10\x02\x12\x17\n\x13PLANNER_TYPE_RANDOM\x10\x03\x12\x19\n\x15PLANNER_TYPE_MR_POUCT\x10\x04*\x83\x01\n\rRolloutPolicy\x12\x1e\n\x1aROLLOUT_POLICY_UNSPECIFIED\x10\x00\x12\x1c\n\x18ROLLOUT_POLICY_HEURISTIC\x10\x01\x12\x19\n\x15ROLLOUT_POLICY_RANDOM\x10\x02\x12\x19\n\x15ROLLOUT_POLICY_TARGET\x10\x03*]\n\x0bMoveTargets\x12\x1c\n\x18MOVE_TARGETS_UNSPECIFIED\x10\x00\x12\x14\n\x10MOVE_TARGETS_ALL\x10\x01\x12\x1a\n\x16MOVE_TARGETS_NEIGHBORS\x10\x02*\xab\x01\n\x0fServerEventType\x12!\n\x1dSERVER_EVENT_TYPE_UNSPECIFIED\x10\x00\x12\x1c\n\x18SERVER_EVENT_TYPE_STATUS\x10\x01\x12\x32\n.SERVER_EVENT_TYPE_REQUEST_UPDATE_SEARCH_REGION\x10\x02\x12#\n\x1fSERVER_EVENT_TYPE_AGENT_DELETED\x10\x03\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x15genmos/v1/agent.proto\x12\tgenmos.v1\x1a\x18genmos/v1/geometry.proto\x1a\x1egoogle/protobuf/duration.proto\x1a\x1fgoogle/protobuf/timestamp.proto\";\n\x12\x43reateAgentRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\x12\x13\n\x0b\x63onfig_yaml\x18\x02 \x01(\t\"O\n\x13\x43reateAgentResponse\x12$\n\x05state\x18\x01 \x01(\x0e\x32\x15.genmos.v1.AgentState\x12\x12\n\nobject_ids\x18\x02 \x03(\t\"\xb5\x01\n\x19UpdateSearchRegionRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\x12$\n\x05\x63loud\x18\x02 \x01(\x0b\x32\x15.genmos.v1.PointCloud\x12$\n\x0b\x63\x61mera_pose\x18\x03 \x01(\x0b\x32\x0f.genmos.v1.Pose\x12&\n\rregion_center\x18\x04 \x01(\x0b\x32\x0f.genmos.v1.Vec3\x12\x12\n\nrequest_id\x18\x05 \x01(\t\"\x94\x01\n\x1aUpdateSearchRegionResponse\x12$\n\x05state\x18\x01 \x01(\x0e\x32\x15.genmos.v1.AgentState\x12\x0f\n\x07\x63reated\x18\x02 \x01(\x08\x12\x12\n\nnum_points\x18\x03 \x01(\r\x12\x19\n\x11num_points_inside\x18\x04 \x01(\r\x12\x10\n\x08warnings\x18\x05 \x03(\t\"\xc1\x06\n\x14\x43reatePlannerRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\x12)\n\x04type\x18\x02 \x01(\x0e\x32\x16.genmos.v1.PlannerTypeH\x00\x88\x01\x01\x12\x30\n\rplanning_time\x18\x03 \x01(\x0b\x32\x19.google.protobuf.Duration\x12\x15\n\x08num_sims\x18\x04 \x01(\rH\x01\x88\x01\x01\x12\x16\n\tmax_depth\x18\x05 \x01(\rH\x02\x88\x01\x01\x12\x15\n\x08\x64iscount\x18\x06 \x01(\x01H\x03\x88\x01\x01\x12\x1e\n\x11\x65xploration_const\x18\x07 \x01(\x01H\x04\x88\x01\x01\x12\x35\n\x0erollout_policy\x18\x08 \x01(\x0e\x32\x18.genmos.v1.RolloutPolicyH\x05\x88\x01\x01\x12 \n\x13\x66ind_facing_tol_deg\x18\t \x01(\x01H\x06\x88\x01\x01\x12\x15\n\x08min_sims\x18\n \x01(\rH\x07\x88\x01\x01\x12\x17\n\ncheck_sims\x18\x0b \x01(\rH\x08\x88\x01\x01\x12\x18\n\x0bstop_stable\x18\x0c \x01(\rH\t\x88\x01\x01\x12\x15\n\x08stop_gap\x18\r \x01(\x01H\n\x88\x01\x01\x12,\n\x07move_to\x18\x0e \x01(\x0e\x32\x16.genmos.v1.MoveTargetsH\x0b\x88\x01\x01\x12\x1c\n\x0flook_directions\x18\x0f \x01(\rH\x0c\x88\x01\x01\x12!\n\x14\x66ind_needs_detection\x18\x10 \x01(\x08H\r\x88\x01\x01\x12\x11\n\tmr_levels\x18\x11 \x03(\r\x12\x1e\n\x11one_step_tiebreak\x18\x12 \x01(\x08H\x0e\x88\x01\x01\x42\x07\n\x05_typeB\x0b\n\t_num_simsB\x0c\n\n_max_depthB\x0b\n\t_discountB\x14\n\x12_exploration_constB\x11\n\x0f_rollout_policyB\x16\n\x14_find_facing_tol_degB\x0b\n\t_min_simsB\r\n\x0b_check_simsB\x0e\n\x0c_stop_stableB\x0b\n\t_stop_gapB\n\n\x08_move_toB\x12\n\x10_look_directionsB\x17\n\x15_find_needs_detectionB\x14\n\x12_one_step_tiebreak\"c\n\x15\x43reatePlannerResponse\x12$\n\x05state\x18\x01 \x01(\x0e\x32\x15.genmos.v1.AgentState\x12$\n\x04type\x18\x02 \x01(\x0e\x32\x16.genmos.v1.PlannerType\"\x81\x01\n\x17GetObjectBeliefsRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\x12\x12\n\nobject_ids\x18\x02 \x03(\t\x12\x0f\n\x05top_k\x18\x03 \x01(\rH\x00\x12\x13\n\tthreshold\x18\x04 \x01(\x01H\x00\x12\r\n\x05level\x18\x05 \x01(\rB\x0b\n\tselection\"d\n\x0cObjectBelief\x12\x11\n\tobject_id\x18\x01 \x01(\t\x12#\n\x06voxels\x18\x02 \x01(\x0b\x32\x13.genmos.v1.VoxelSet\x12\r\n\x05probs\x18\x03 \x01(\x0c\x12\r\n\x05\x66ound\x18\x04 \x01(\x08\"D\n\x18GetObjectBeliefsResponse\x12(\n\x07\x62\x65liefs\x18\x01 \x03(\x0b\x32\x17.genmos.v1.ObjectBelief\")\n\x15GetRobotBeliefRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\"\xe9\x01\n\x16GetRobotBeliefResponse\x12$\n\x0b\x63\x61mera_pose\x18\x01 \x01(\x0b\x32\x0f.genmos.v1.Pose\x12\r\n\x05\x66ound\x18\x02 \x03(\t\x12$\n\x05state\x18\x03 \x01(\x0e\x32\x15.genmos.v1.AgentState\x12\x18\n\x10\x61\x63tion_in_flight\x18\x04 \x01(\t\x12\x17\n\x0fnum_graph_nodes\x18\x05 \x01(\r\x12\x13\n\x0bgraph_nodes\x18\x06 \x01(\x0c\x12\x17\n\x0fnum_graph_edges\x18\x07 \x01(\r\x12\x13\n\x0bgraph_edges\x18\x08 \x01(\x0c\"&\n\x12\x44\x65leteAgentRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\"\x15\n\x13\x44\x65leteAgentResponse\"\x0e\n\x0cResetRequest\"$\n\rResetResponse\x12\x13\n\x0bnum_deleted\x18\x01 \x01(\r\"\'\n\x13ListenServerRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\"\xa1\x01\n\x14ListenServerResponse\x12(\n\x04time\x18\x01 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\x12(\n\x04type\x18\x02 \x01(\x0e\x32\x1a.genmos.v1.ServerEventType\x12$\n\x05state\x18\x03 \x01(\x0e\x32\x15.genmos.v1.AgentState\x12\x0f\n\x07message\x18\x04 \x01(\t*\xae\x01\n\nAgentState\x12\x1b\n\x17\x41GENT_STATE_UNSPECIFIED\x10\x00\x12\x17\n\x13\x41GENT_STATE_CREATED\x10\x01\x12\x15\n\x11\x41GENT_STATE_READY\x10\x02\x12\x1b\n\x17\x41GENT_STATE_PLANNER_SET\x10\x03\x12 \n\x1c\x41GENT_STATE_ACTION_IN_FLIGHT\x10\x04\x12\x14\n\x10\x41GENT_STATE_DONE\x10\x05*\x90\x01\n\x0bPlannerType\x12\x1c\n\x18PLANNER_TYPE_UNSPECIFIED\x10\x00\x12\x16\n\x12PLANNER_TYPE_POUCT\x10\x01\x12\x17\n\x13PLANNER_TYPE_GREEDY\x10\x02\x12\x17\n\x13PLANNER_TYPE_RANDOM\x10\x03\x12\x19\n\x15PLANNER_TYPE_MR_POUCT\x10\x04*\x83\x01\n\rRolloutPolicy\x12\x1e\n\x1aROLLOUT_POLICY_UNSPECIFIED\x10\x00\x12\x1c\n\x18ROLLOUT_POLICY_HEURISTIC\x10\x01\x12\x19\n\x15ROLLOUT_POLICY_RANDOM\x10\x02\x12\x19\n\x15ROLLOUT_POLICY_TARGET\x10\x03*]\n\x0bMoveTargets\x12\x1c\n\x18MOVE_TARGETS_UNSPECIFIED\x10\x00\x12\x14\n\x10MOVE_TARGETS_ALL\x10\x01\x12\x1a\n\x16MOVE_TARGETS_NEIGHBORS\x10\x02*\xab\x01\n\x0fServerEventType\x12!\n\x1dSERVER_EVENT_TYPE_UNSPECIFIED\x10\x00\x12\x1c\n\x18SERVER_EVENT_TYPE_STATUS\x10\x01\x12\x32\n.SERVER_EVENT_TYPE_REQUEST_UPDATE_SEARCH_REGION\x10\x02\x12#\n\x1fSERVER_EVENT_TYPE_AGENT_DELETED\x10\x03\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
 _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'genmos.v1.agent_pb2', _globals)
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
-  _globals['_AGENTSTATE']._serialized_start=2393
-  _globals['_AGENTSTATE']._serialized_end=2567
-  _globals['_PLANNERTYPE']._serialized_start=2570
-  _globals['_PLANNERTYPE']._serialized_end=2714
-  _globals['_ROLLOUTPOLICY']._serialized_start=2717
-  _globals['_ROLLOUTPOLICY']._serialized_end=2848
-  _globals['_MOVETARGETS']._serialized_start=2850
-  _globals['_MOVETARGETS']._serialized_end=2943
-  _globals['_SERVEREVENTTYPE']._serialized_start=2946
-  _globals['_SERVEREVENTTYPE']._serialized_end=3117
+  _globals['_AGENTSTATE']._serialized_start=2447
+  _globals['_AGENTSTATE']._serialized_end=2621
+  _globals['_PLANNERTYPE']._serialized_start=2624
+  _globals['_PLANNERTYPE']._serialized_end=2768
+  _globals['_ROLLOUTPOLICY']._serialized_start=2771
+  _globals['_ROLLOUTPOLICY']._serialized_end=2902
+  _globals['_MOVETARGETS']._serialized_start=2904
+  _globals['_MOVETARGETS']._serialized_end=2997
+  _globals['_SERVEREVENTTYPE']._serialized_start=3000
+  _globals['_SERVEREVENTTYPE']._serialized_end=3171
   _globals['_CREATEAGENTREQUEST']._serialized_start=127
   _globals['_CREATEAGENTREQUEST']._serialized_end=186
   _globals['_CREATEAGENTRESPONSE']._serialized_start=188
@@ -54,29 +54,29 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_UPDATESEARCHREGIONRESPONSE']._serialized_start=454
   _globals['_UPDATESEARCHREGIONRESPONSE']._serialized_end=602
   _globals['_CREATEPLANNERREQUEST']._serialized_start=605
-  _globals['_CREATEPLANNERREQUEST']._serialized_end=1384
-  _globals['_CREATEPLANNERRESPONSE']._serialized_start=1386
-  _globals['_CREATEPLANNERRESPONSE']._serialized_end=1485
-  _globals['_GETOBJECTBELIEFSREQUEST']._serialized_start=1488
-  _globals['_GETOBJECTBELIEFSREQUEST']._serialized_end=1617
-  _globals['_OBJECTBELIEF']._serialized_start=1619
-  _globals['_OBJECTBELIEF']._serialized_end=1719
-  _globals['_GETOBJECTBELIEFSRESPONSE']._serialized_start=1721
-  _globals['_GETOBJECTBELIEFSRESPONSE']._serialized_end=1789
-  _globals['_GETROBOTBELIEFREQUEST']._serialized_start=1791
-  _globals['_GETROBOTBELIEFREQUEST']._serialized_end=1832
-  _globals['_GETROBOTBELIEFRESPONSE']._serialized_start=1835
-  _globals['_GETROBOTBELIEFRESPONSE']._serialized_end=2068
-  _globals['_DELETEAGENTREQUEST']._serialized_start=2070
-  _globals['_DELETEAGENTREQUEST']._serialized_end=2108
-  _globals['_DELETEAGENTRESPONSE']._serialized_start=2110
-  _globals['_DELETEAGENTRESPONSE']._serialized_end=2131
-  _globals['_RESETREQUEST']._serialized_start=2133
-  _globals['_RESETREQUEST']._serialized_end=2147
-  _globals['_RESETRESPONSE']._serialized_start=2149
-  _globals['_RESETRESPONSE']._serialized_end=2185
-  _globals['_LISTENSERVERREQUEST']._serialized_start=2187
-  _globals['_LISTENSERVERREQUEST']._serialized_end=2226
-  _globals['_LISTENSERVERRESPONSE']._serialized_start=2229
-  _globals['_LISTENSERVERRESPONSE']._serialized_end=2390
+  _globals['_CREATEPLANNERREQUEST']._serialized_end=1438
+  _globals['_CREATEPLANNERRESPONSE']._serialized_start=1440
+  _globals['_CREATEPLANNERRESPONSE']._serialized_end=1539
+  _globals['_GETOBJECTBELIEFSREQUEST']._serialized_start=1542
+  _globals['_GETOBJECTBELIEFSREQUEST']._serialized_end=1671
+  _globals['_OBJECTBELIEF']._serialized_start=1673
+  _globals['_OBJECTBELIEF']._serialized_end=1773
+  _globals['_GETOBJECTBELIEFSRESPONSE']._serialized_start=1775
+  _globals['_GETOBJECTBELIEFSRESPONSE']._serialized_end=1843
+  _globals['_GETROBOTBELIEFREQUEST']._serialized_start=1845
+  _globals['_GETROBOTBELIEFREQUEST']._serialized_end=1886
+  _globals['_GETROBOTBELIEFRESPONSE']._serialized_start=1889
+  _globals['_GETROBOTBELIEFRESPONSE']._serialized_end=2122
+  _globals['_DELETEAGENTREQUEST']._serialized_start=2124
+  _globals['_DELETEAGENTREQUEST']._serialized_end=2162
+  _globals['_DELETEAGENTRESPONSE']._serialized_start=2164
+  _globals['_DELETEAGENTRESPONSE']._serialized_end=2185
+  _globals['_RESETREQUEST']._serialized_start=2187
+  _globals['_RESETREQUEST']._serialized_end=2201
+  _globals['_RESETRESPONSE']._serialized_start=2203
+  _globals['_RESETRESPONSE']._serialized_end=2239
+  _globals['_LISTENSERVERREQUEST']._serialized_start=2241
+  _globals['_LISTENSERVERREQUEST']._serialized_end=2280
+  _globals['_LISTENSERVERRESPONSE']._serialized_start=2283
+  _globals['_LISTENSERVERRESPONSE']._serialized_end=2444
 # @@protoc_insertion_point(module_scope)

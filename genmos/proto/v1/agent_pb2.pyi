@@ -117,7 +117,7 @@ class UpdateSearchRegionResponse(_message.Message):
     def __init__(self, state: _Optional[_Union[AgentState, str]] = ..., created: _Optional[bool] = ..., num_points: _Optional[int] = ..., num_points_inside: _Optional[int] = ..., warnings: _Optional[_Iterable[str]] = ...) -> None: ...
 
 class CreatePlannerRequest(_message.Message):
-    __slots__ = ("robot_id", "type", "planning_time", "num_sims", "max_depth", "discount", "exploration_const", "rollout_policy", "find_facing_tol_deg", "min_sims", "check_sims", "stop_stable", "stop_gap", "move_to", "look_directions", "find_needs_detection", "mr_levels")
+    __slots__ = ("robot_id", "type", "planning_time", "num_sims", "max_depth", "discount", "exploration_const", "rollout_policy", "find_facing_tol_deg", "min_sims", "check_sims", "stop_stable", "stop_gap", "move_to", "look_directions", "find_needs_detection", "mr_levels", "one_step_tiebreak")
     ROBOT_ID_FIELD_NUMBER: _ClassVar[int]
     TYPE_FIELD_NUMBER: _ClassVar[int]
     PLANNING_TIME_FIELD_NUMBER: _ClassVar[int]
@@ -135,6 +135,7 @@ class CreatePlannerRequest(_message.Message):
     LOOK_DIRECTIONS_FIELD_NUMBER: _ClassVar[int]
     FIND_NEEDS_DETECTION_FIELD_NUMBER: _ClassVar[int]
     MR_LEVELS_FIELD_NUMBER: _ClassVar[int]
+    ONE_STEP_TIEBREAK_FIELD_NUMBER: _ClassVar[int]
     robot_id: str
     type: PlannerType
     planning_time: _duration_pb2.Duration
@@ -152,7 +153,8 @@ class CreatePlannerRequest(_message.Message):
     look_directions: int
     find_needs_detection: bool
     mr_levels: _containers.RepeatedScalarFieldContainer[int]
-    def __init__(self, robot_id: _Optional[str] = ..., type: _Optional[_Union[PlannerType, str]] = ..., planning_time: _Optional[_Union[datetime.timedelta, _duration_pb2.Duration, _Mapping]] = ..., num_sims: _Optional[int] = ..., max_depth: _Optional[int] = ..., discount: _Optional[float] = ..., exploration_const: _Optional[float] = ..., rollout_policy: _Optional[_Union[RolloutPolicy, str]] = ..., find_facing_tol_deg: _Optional[float] = ..., min_sims: _Optional[int] = ..., check_sims: _Optional[int] = ..., stop_stable: _Optional[int] = ..., stop_gap: _Optional[float] = ..., move_to: _Optional[_Union[MoveTargets, str]] = ..., look_directions: _Optional[int] = ..., find_needs_detection: _Optional[bool] = ..., mr_levels: _Optional[_Iterable[int]] = ...) -> None: ...
+    one_step_tiebreak: bool
+    def __init__(self, robot_id: _Optional[str] = ..., type: _Optional[_Union[PlannerType, str]] = ..., planning_time: _Optional[_Union[datetime.timedelta, _duration_pb2.Duration, _Mapping]] = ..., num_sims: _Optional[int] = ..., max_depth: _Optional[int] = ..., discount: _Optional[float] = ..., exploration_const: _Optional[float] = ..., rollout_policy: _Optional[_Union[RolloutPolicy, str]] = ..., find_facing_tol_deg: _Optional[float] = ..., min_sims: _Optional[int] = ..., check_sims: _Optional[int] = ..., stop_stable: _Optional[int] = ..., stop_gap: _Optional[float] = ..., move_to: _Optional[_Union[MoveTargets, str]] = ..., look_directions: _Optional[int] = ..., find_needs_detection: _Optional[bool] = ..., mr_levels: _Optional[_Iterable[int]] = ..., one_step_tiebreak: _Optional[bool] = ...) -> None: ...
 
 class CreatePlannerResponse(_message.Message):
     __slots__ = ("state", "type")

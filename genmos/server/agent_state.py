@@ -24,7 +24,7 @@ from typing import ClassVar
 from genmos.config import AgentConfig, PlannerConfig
 
 # agent attributes kept out of the pickled remainder (stored otherwise, or derived)
-NOT_PICKLED = ("planner", "problem", "config", "reward", "_planner_config", "beliefs", "_vis_cache")
+NOT_PICKLED = ("planner", "problem", "config", "reward", "_planner_config", "beliefs", "_vis_cache", "_paths")
 
 
 class AgentUnpickler(pickle.Unpickler):
@@ -93,6 +93,7 @@ def agent_from_sections(meta: dict, sections):
     agent.reward = agent.config.reward
     agent.beliefs = {oid: OctreeBelief.from_bytes(sections["belief:" + oid]) for oid in meta["objects"]}
     agent._vis_cache = {}
+    agent._paths = None
     agent.problem = None
     agent.planner = None
     agent._planner_config = None

@@ -387,7 +387,7 @@ class PlannerConfig(_Strict):
     )
     look_directions: Int = Field(3, ge=1, le=16, description="belief-chosen look directions per view position")
     one_step_tiebreak: bool = Field(
-        True, description="when no root action is clear (lead < stop_gap x r_find_correct), take the Move of best "
+        False, description="when no root action is clear (lead < stop_gap x r_find_correct), take the Move of best "
         "one-step value among those within that gap of the best"
     )
     mr_levels: tuple[Int, ...] = Field(

@@ -280,7 +280,8 @@ def test_flat_root_takes_the_move_of_best_one_step_value():
     one = {n: one_step_value(p, 0, views[0][0], 0, p.move_action(n), 0.95) for n in (1, 2)}
     assert one[1] > one[2]  # same mass and distance, smaller turn
     for seed in range(4):
-        wide = POUCTPlanner(PlannerConfig(num_sims=200, stop_stable=0, stop_gap=100.0), np.random.default_rng(seed))
+        wide = POUCTPlanner(PlannerConfig(num_sims=200, stop_stable=0, stop_gap=100.0, one_step_tiebreak=True),
+                            np.random.default_rng(seed))
         # every root Move is "near" the best with a gap of 100 x r_find: the one-step best wins
         assert wide.plan(agent).name == "move-1"
         pure = POUCTPlanner(PlannerConfig(num_sims=200, stop_stable=0, one_step_tiebreak=False),

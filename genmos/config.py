@@ -126,11 +126,6 @@ class SearchRegionConfig(_Strict):
                 )
         return self
 
-    @model_validator(mode="after")
-    def _cube_covers(self) -> SearchRegionConfig:
-        check_cube_covers_region(self)
-        return self
-
     def contains(self, point: Vec3) -> bool:
         """True when ``point`` (world m) lies in a ground cell of the search space (needs ``center``)."""
         S, res = self.octree_size, self.res
@@ -384,6 +379,53 @@ class PlannerConfig(_Strict):
         return tuple(sorted(v))
 
 
+class HierarchicalConfig(_Strict):
+    """Hierarchical search (``search: hierarchical``): a 2D global level over the whole region and
+    one 3D local octree (``search_region.octree_size`` x ``res``) at a time (docs/architecture.md)."""
+
+    global_res: Float = Field(0.3, ge=0.05, le=5.0, description="edge of one 2D global cell (and coarse voxel), m")
+    local_size: Float | None = Field(
+        None, gt=0, le=LENGTH_MAX,
+        description="side of the square local region searched on a stay, m; null = octree_size x res",
+    )
+    num_places: Int = Field(10, ge=2, le=100, description="places of the topological graph (M), the robot's included")
+    place_sep: Float = Field(1.0, ge=0, le=LENGTH_MAX, description="minimum separation between places (d_sep), m")
+    min_degree: Int = Field(3, ge=1, le=100, description="minimum edges per place")
+    max_degree: Int = Field(5, ge=1, le=100, description="maximum edges per place")
+    resample_threshold: Float = Field(
+        0.5, ge=0, le=1,
+        description="resample the places when the belief their local regions cover falls below this x its value at sampling",
+    )
+    base_height: Float = Field(0.5, gt=0, le=LENGTH_MAX, description="height of the robot's base above floor_z, m")
+    base_radius: Float = Field(0.3, ge=0, le=LENGTH_MAX, description="radius of the robot's base (places keep it free), m")
+    floor_z: Float = Field(0.0, ge=-COORD_MAX, le=COORD_MAX, description="world z of the floor, m")
+    camera_height: Float | None = Field(
+        None, ge=-COORD_MAX, le=COORD_MAX, description="camera z at a place, m; null = the camera's height at the start"
+    )
+    planner: Literal["pouct", "greedy"] = Field("pouct", description="global planner (greedy: the comparison baseline)")
+    num_sims: Int = Field(300, ge=1, le=1_000_000, description="global POUCT simulations per plan")
+    planning_time: Float = Field(0.5, gt=0, le=600, description="global POUCT time limit per plan, s")
+    max_depth: Int = Field(8, ge=1, le=100, description="global POUCT search depth")
+    exploration_const: Float = Field(100.0, ge=0, le=REWARD_MAX, description="global POUCT UCB1 exploration constant")
+    stay_cost_s: Float = Field(
+        5.0, ge=0, le=1.0e5, description="seconds the global model charges for a stay (lower: stays are chosen sooner)"
+    )
+    local_exit_fraction: Float = Field(
+        0.5, ge=0, le=1,
+        description="leave the local search when every unfound target's probability of being in it fell below this x its value at entry",
+    )
+    local_max_steps: Int = Field(15, ge=1, le=10000, description="local steps at most before control returns to the global level")
+
+    @model_validator(mode="after")
+    def _check(self) -> HierarchicalConfig:
+        if self.min_degree > self.max_degree:
+            raise ValueError(f"min_degree ({self.min_degree}) > max_degree ({self.max_degree})")
+        return self
+
+
+MAX_GLOBAL_CELLS = 128  # global cells per side of the region (the coarse octree)
+
+
 class AgentConfig(_Strict):
     """Everything CreateAgent needs for one robot."""
 
@@ -405,9 +447,34 @@ class AgentConfig(_Strict):
         default_factory=PlannerConfig, description="planner type and hyper-parameters (CreatePlanner may override)"
     )
     seed: Int = Field(0, ge=0, le=2**63 - 1, description="seed of the agent's numpy Generator")
+    search: Literal["flat", "hierarchical", "auto"] = Field(
+        "flat", description="flat: one octree over the region; hierarchical: 2D global + 3D local; auto: "
+        "hierarchical when the region exceeds octree_size x res"
+    )
+    hierarchical: HierarchicalConfig = Field(
+        default_factory=HierarchicalConfig, description="2D global / 3D local search (search: hierarchical)"
+    )
+
+    @property
+    def is_hierarchical(self) -> bool:
+        """True when this config runs hierarchical search (``search``, or ``auto`` with a region over the cube)."""
+        sr = self.search_region
+        return self.search == "hierarchical" or (
+            self.search == "auto" and max(sr.region_size) > sr.octree_size * sr.res * (1 + 1e-9)
+        )
+
+    def local_size(self) -> float:
+        """Side of the square local region, m."""
+        sr = self.search_region
+        h = self.hierarchical
+        return float(sr.octree_size * sr.res if h.local_size is None else h.local_size)
 
     @model_validator(mode="after")
     def _check(self) -> AgentConfig:
+        if self.is_hierarchical:
+            check_hierarchical(self)
+        else:
+            check_cube_covers_region(self.search_region)
         ids = [o.id for o in self.objects]
         if len(set(ids)) != len(ids):
             raise ValueError(f"object ids must be unique, got {ids}")
@@ -424,8 +491,9 @@ class AgentConfig(_Strict):
         region = self.search_region
         if region.center is None:
             return
+        inside = _in_region_box if self.is_hierarchical else (lambda sr, p: sr.contains(p))
         for o in self.objects:
-            if isinstance(o.prior, GroundtruthPrior) and not region.contains(o.prior.position):
+            if isinstance(o.prior, GroundtruthPrior) and not inside(region, o.prior.position):
                 raise ValueError(
                     f"object {o.id}: groundtruth prior position {list(o.prior.position)} is outside the "
                     "search region"
@@ -464,6 +532,38 @@ def check_cube_covers_region(sr: SearchRegionConfig) -> None:
         f"is smaller than region_size {list(sr.region_size)} m; the cells outside the cube would silently be "
         f"cut from the search space. {', or '.join(fix)}"
     )
+
+
+def _in_region_box(sr: SearchRegionConfig, point) -> bool:
+    """True when ``point`` (world m) lies in the region box (hierarchical: the region is not one cube)."""
+    d = Rotation.from_quat(sr.rotation).inv().apply(np.asarray(point, float) - np.asarray(sr.center, float))
+    return bool(np.all(np.abs(d) <= np.asarray(sr.region_size, float) / 2 + 1e-9))
+
+
+def check_hierarchical(config: AgentConfig) -> None:
+    """ValueError unless the hierarchical keys fit the region: the local region inside the octree
+    cube, the region at most MAX_GLOBAL_CELLS global cells per side, the region's height inside the cube."""
+    sr, h = config.search_region, config.hierarchical
+    cube = sr.octree_size * sr.res
+    local = config.local_size()
+    if local > cube * (1 + 1e-9):
+        raise ValueError(
+            f"hierarchical.local_size {local:g} m exceeds the local octree cube (octree_size {sr.octree_size} x res "
+            f"{sr.res:g} = {cube:.4g} m); lower local_size or raise octree_size / res"
+        )
+    if sr.region_size[2] > cube * (1 + 1e-9):
+        raise ValueError(
+            f"region_size z = {sr.region_size[2]:g} m exceeds the local octree cube ({cube:.4g} m): a local region "
+            "spans the region's whole height; raise octree_size or res"
+        )
+    cells = max(sr.region_size) / h.global_res + 1  # the global grid is grown by half a cell per side
+    if cells > MAX_GLOBAL_CELLS + 1e-9:
+        raise ValueError(
+            f"region_size {list(sr.region_size)} m is {cells:.4g} cells of hierarchical.global_res {h.global_res:g} m "
+            f"per side (+1); at most {MAX_GLOBAL_CELLS}: raise global_res to >= {max(sr.region_size) / (MAX_GLOBAL_CELLS - 1):.4g}"
+        )
+    if h.global_res < sr.res:
+        raise ValueError(f"hierarchical.global_res {h.global_res:g} m must be >= search_region.res {sr.res:g} m")
 
 
 def check_reach_meets_region(config: AgentConfig, center) -> None:

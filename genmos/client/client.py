@@ -43,6 +43,7 @@ from genmos.client.types import (
     RegionUpdate,
     RobotBelief,
     ServerEvent,
+    Stay,
 )
 from genmos.proto.v1 import (
     action_pb2,
@@ -144,6 +145,10 @@ def _warnings(rpc: str, robot_id: str, warnings, seen: set | None = None) -> tup
     return out
 
 
+def _vec(v) -> tuple[float, float, float]:
+    return (float(v.x), float(v.y), float(v.z))
+
+
 def action_from_pb(resp: action_pb2.PlanActionResponse, robot_id: str = "", seen: set | None = None) -> Action:
     a = resp.action
     kind = a.WhichOneof("kind")
@@ -153,8 +158,12 @@ def action_from_pb(resp: action_pb2.PlanActionResponse, robot_id: str = "", seen
         m = a.move_viewpoint
         return MoveViewpoint(
             action_id=a.action_id, goal=_pose_from_pb(m.goal), node_id=m.node_id,
-            expected_cost=m.expected_cost, stats=stats, warnings=warnings,
+            expected_cost=m.expected_cost, stats=stats, warnings=warnings, global_place=m.global_place,
         )
+    if kind == "stay":
+        st = a.stay
+        return Stay(action_id=a.action_id, region_center=(st.region_center.x, st.region_center.y, st.region_center.z),
+                    region_size=(st.region_size.x, st.region_size.y, st.region_size.z), stats=stats, warnings=warnings)
     if kind == "find":
         locs = {loc.object_id: (loc.position.x, loc.position.y, loc.position.z) for loc in a.find.locations}
         return Find(action_id=a.action_id, object_ids=tuple(a.find.object_ids), locations=locs, stats=stats,
@@ -176,6 +185,8 @@ class ServerEventStream:
                     state=_state_name(m.state),
                     message=m.message,
                     time_s=m.time.ToNanoseconds() / 1e9,
+                    region_center=_vec(m.region_center) if m.HasField("region_center") else None,
+                    region_size=_vec(m.region_size) if m.HasField("region_size") else None,
                 )
         except grpc.RpcError as e:
             if e.code() == grpc.StatusCode.CANCELLED and not self._call.is_active():

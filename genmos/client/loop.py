@@ -49,7 +49,7 @@ from genmos.client.errors import (
     UnavailableError,
 )
 from genmos.client.robot import Robot
-from genmos.client.types import Action, Find, MoveViewpoint, Observation
+from genmos.client.types import Action, Find, MoveViewpoint, Observation, Stay
 
 log = logging.getLogger("genmos.client.loop")
 
@@ -161,6 +161,8 @@ class SearchLoop:
         self.record = record
         self._rec = None  # rerun RecordingStream of the camera images, while running with ``record``
         self.region_requested = threading.Event()
+        self._requested_region: tuple = (None, None)  # (center, size) of the last request; None = whole region
+        self._sent_local: tuple | None = None  # the last local region sent for a Stay
         self.listen_error: Exception | None = None
         self.region_updates = 0
         self.planning_time_s = 0.0
@@ -244,6 +246,7 @@ class SearchLoop:
             try:
                 for ev in events:
                     if ev.type == "request_update_search_region":
+                        self._requested_region = (ev.region_center, ev.region_size)
                         self.region_requested.set()
             except Exception as e:  # noqa: BLE001 - handed to the loop, which raises it
                 self.listen_error = e
@@ -253,11 +256,39 @@ class SearchLoop:
         return stream, thread
 
     def _send_region(self) -> None:
+        center, size = self._requested_region
+        self._requested_region = (None, None)
+        if center is not None:
+            if (center, size) == self._sent_local:
+                return  # the stay's region was already sent by _execute
+            self._send_local_region(center, size)
+            return
         cloud = self._robot_call(self.robot.region_cloud)
         pose = self._robot_call(self.robot.camera_pose)
         self._last_pose = pose
         self._timed_update(self._resumable, self.client.update_search_region, self.robot_id, cloud, pose,
                            request_id=uuid.uuid4().hex)
+        self.region_updates += 1
+
+    def _send_local_region(self, center, size) -> None:
+        """Hierarchical search: the cloud of the box ``center`` +- ``size`` / 2 (the robot's
+        ``local_cloud`` when it has one, else ``region_cloud()`` cropped to the box)."""
+        get = getattr(self.robot, "local_cloud", None)
+        if get is not None:
+            cloud = self._robot_call(get, center, size)
+        else:
+            import numpy as np
+
+            full = np.asarray(self._robot_call(self.robot.region_cloud), dtype=np.float32).reshape(-1, 3)
+            lo = np.asarray(center) - np.asarray(size) / 2
+            hi = np.asarray(center) + np.asarray(size) / 2
+            cloud = full[np.all((full >= lo) & (full <= hi), axis=1)]
+        pose = self._robot_call(self.robot.camera_pose)
+        self._last_pose = pose
+        self._sent_local = (tuple(center), tuple(size))
+        if len(cloud):
+            self._timed_update(self._resumable, self.client.update_search_region, self.robot_id, cloud, pose,
+                               request_id=uuid.uuid4().hex)
         self.region_updates += 1
 
     # --- resuming after UNAVAILABLE --------------------------------------------------------
@@ -448,6 +479,9 @@ class SearchLoop:
             if not self._robot_call(self.robot.move_to, action):
                 return False, (), None
             confirmed: tuple[str, ...] = ()
+        elif isinstance(action, Stay):  # hierarchical search: send the local region, observe from here
+            self._send_local_region(tuple(action.region_center), tuple(action.region_size))
+            confirmed = ()
         else:
             confirmed = tuple(self._robot_call(self.robot.signal_find, action))
         return True, confirmed, self._robot_call(self.robot.observe)

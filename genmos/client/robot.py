@@ -11,6 +11,10 @@ Optional, outside the protocol: a robot may also define
 ``camera_images(self) -> dict[str, numpy.ndarray]`` (image name -> HxWx3
 uint8 RGB, or HxW float32 depth in metres) for the loop to record; the loop
 calls it through ``getattr`` and a robot without it is fine.
+
+Optional too: ``local_cloud(self, center, size) -> numpy.ndarray`` ((N, 3) float32 world points
+of the box ``center`` +- ``size`` / 2, world m), for hierarchical search's stay; without it the
+loop crops ``region_cloud()`` to that box.
 """
 
 from __future__ import annotations

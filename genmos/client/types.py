@@ -125,6 +125,19 @@ class MoveViewpoint:
     expected_cost: float
     stats: dict = field(default_factory=dict, compare=False)  # num_sims, planning_time_s, max_depth
     warnings: tuple[str, ...] = field(default=(), compare=False)  # PlanAction's "<code>: <message>"s
+    global_place: bool = False  # hierarchical search: a move of the global level to a place
+
+
+@dataclass(frozen=True)
+class Stay:
+    """Planned action (hierarchical search): search locally here. The robot does not move; it sends
+    the cloud of the local region (``region_center``, ``region_size``, world m) and observes."""
+
+    action_id: str
+    region_center: tuple[float, float, float]
+    region_size: tuple[float, float, float]
+    stats: dict = field(default_factory=dict, compare=False)
+    warnings: tuple[str, ...] = field(default=(), compare=False)
 
 
 @dataclass(frozen=True)
@@ -138,7 +151,7 @@ class Find:
     warnings: tuple[str, ...] = field(default=(), compare=False)  # PlanAction's "<code>: <message>"s
 
 
-Action = MoveViewpoint | Find
+Action = MoveViewpoint | Find | Stay
 
 
 @dataclass(frozen=True)
@@ -214,3 +227,5 @@ class ServerEvent:
     state: str  # lifecycle state name, e.g. "ready", "action_in_flight"
     message: str
     time_s: float  # POSIX seconds
+    region_center: tuple[float, float, float] | None = None  # a requested local region (hierarchical stay)
+    region_size: tuple[float, float, float] | None = None

@@ -182,7 +182,7 @@ def planner_overrides_from_proto(r: agent_pb2.CreatePlannerRequest) -> dict:
 
 
 def action_to_proto(action_id: str, planned) -> action_pb2.Action:
-    """Wire Action from a core ``PlannedMove`` / ``PlannedFind`` (duck-typed)."""
+    """Wire Action from a core ``PlannedMove`` / ``PlannedFind`` / ``PlannedStay`` (duck-typed)."""
     if hasattr(planned, "camera_pose7"):
         return action_pb2.Action(
             action_id=action_id,
@@ -190,7 +190,14 @@ def action_to_proto(action_id: str, planned) -> action_pb2.Action:
                 goal=pose_to_proto(planned.camera_pose7),
                 node_id=int(planned.node_id),
                 expected_cost=float(planned.expected_cost),
+                global_place=(planned.stats or {}).get("phase") == "global",
             ),
+        )
+    if hasattr(planned, "center_world"):
+        return action_pb2.Action(
+            action_id=action_id,
+            stay=action_pb2.Stay(region_center=vec3_to_proto(planned.center_world),
+                                 region_size=vec3_to_proto(planned.size_m)),
         )
     locs = getattr(planned, "locations_world", {}) or {}
     return action_pb2.Action(

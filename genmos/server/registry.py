@@ -78,6 +78,7 @@ class Event:
     state: AgentState
     message: str = ""
     time_s: float = field(default_factory=time.time)
+    region: tuple | None = None  # (center (3,), size (3,)) of a requested local region, world m
 
 
 @dataclass
@@ -218,8 +219,8 @@ class AgentEntry:
         with self._subs_lock:
             return len(self._subs)
 
-    def publish(self, type_: EventType, message: str = "") -> None:
-        ev = Event(type_, self._state, message)
+    def publish(self, type_: EventType, message: str = "", region: tuple | None = None) -> None:
+        ev = Event(type_, self._state, message, region=region)
         with self._subs_lock:
             subs = list(self._subs)
         for q in subs:

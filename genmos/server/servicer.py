@@ -69,10 +69,25 @@ _EVENT_PB = {
 _ACTION_STATUS = (observation_pb2.ACTION_STATUS_FINISHED, observation_pb2.ACTION_STATUS_ABORTED)
 
 
-def _search_agent_class():
+def _search_agent_class(config=None):
+    """The core agent class for ``config``: HierarchicalAgent for hierarchical search, else SearchAgent."""
+    if config is not None and config.is_hierarchical:
+        from genmos.planner.hierarchical import HierarchicalAgent
+
+        return HierarchicalAgent
     from genmos.planner.agent import SearchAgent  # heavy: imported on first use
 
     return SearchAgent
+
+
+def _publish_stay(entry, planned) -> None:
+    """A hierarchical agent's stay: ask the robot for the local region's cloud (ListenServer)."""
+    if hasattr(planned, "center_world"):
+        c, size = planned.center_world, planned.size_m
+        entry.publish(EventType.REQUEST_UPDATE_SEARCH_REGION,
+                      f"search locally: send the cloud of the region centred at {np.round(c, 3).tolist()} "
+                      f"of size {np.round(size, 3).tolist()} m",
+                      region=(tuple(map(float, c)), tuple(map(float, size))))
 
 
 def _diagnostics():
@@ -126,6 +141,9 @@ def _check_not_expired(context) -> None:
 def _event_pb(ev: Event) -> agent_pb2.ListenServerResponse:
     msg = agent_pb2.ListenServerResponse(type=_EVENT_PB[ev.type], state=_STATE_PB[ev.state], message=ev.message)
     msg.time.FromNanoseconds(int(ev.time_s * 1e9))
+    if ev.region is not None:
+        msg.region_center.CopyFrom(C.vec3_to_proto(ev.region[0]))
+        msg.region_size.CopyFrom(C.vec3_to_proto(ev.region[1]))
     return msg
 
 
@@ -186,7 +204,7 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
                     except InvalidConfigError as e:
                         how = "region_center" if center is not None else "the camera position (center: null)"
                         raise InvalidConfigError(f"with the region centred at {how}: {e}") from None
-                agent = _search_agent_class()(config, cloud, pose)
+                agent = _search_agent_class(config)(config, cloud, pose)
                 _check_not_expired(context)
                 self._alive(entry)
                 entry.agent, entry.config = agent, config
@@ -319,6 +337,7 @@ class GenMOSServicer(genmos_service_pb2_grpc.GenMOSServicer):
             entry.in_flight = InFlight(action_id=action_id, planned=planned)
             entry.settle()
             self.recorder.plan(entry, planned, elapsed)
+            _publish_stay(entry, planned)
             stats = getattr(planned, "stats", {}) or {}
             return action_pb2.PlanActionResponse(
                 warnings=warnings,

@@ -60,14 +60,19 @@ def octree_size_for(region_size, res: float) -> int:
 def agent_config_dict(scene: Scene, positions: dict[str, np.ndarray] | None, prior: str = "occupancy",
                       res: float = 0.1, octree_size: int | None = None, planner: dict | None = None,
                       seed: int = 0, agent_true_positive: float | None = None,
-                      agent_false_positive: float | None = None) -> dict:
+                      agent_false_positive: float | None = None, hierarchical: dict | None = None) -> dict:
     """The agent config of ``scene`` as a plain dict (validated by :func:`genmos.config.load_agent_config`);
-    detector rates per :func:`agent_rates`."""
+    detector rates per :func:`agent_rates`. ``hierarchical``: hierarchical search with these
+    ``hierarchical.*`` keys (``octree_size`` is then the local octree's, default 32); the base's
+    floor, height and radius and the camera's start height come from the scene."""
     if prior not in PRIORS:
         raise ValueError(f"prior must be one of {PRIORS}, got {prior!r}")
     if prior == "groundtruth" and positions is None:
         raise ValueError("the groundtruth prior needs the trial's true positions")
-    size = octree_size or octree_size_for(scene.region_size, res)
+    if hierarchical is not None:
+        size = octree_size or 32
+    else:
+        size = octree_size or octree_size_for(scene.region_size, res)
     cam = scene.camera
     det = scene.detector
     tp, fp = agent_rates(scene, agent_true_positive, agent_false_positive)
@@ -107,6 +112,12 @@ def agent_config_dict(scene: Scene, positions: dict[str, np.ndarray] | None, pri
         cfg["motion"] = {"linear_speed": float(scene.linear_speed), "angular_speed": float(scene.angular_speed)}
     if planner:
         cfg["planner"] = dict(planner)
+    if hierarchical is not None:
+        b = scene.base
+        cfg["search"] = "hierarchical"
+        cfg["hierarchical"] = {"floor_z": float(b.floor), "base_height": float(b.height),
+                               "base_radius": float(b.radius + scene.clearance), "camera_height": float(scene.start_position[2]),
+                               **hierarchical}
     return cfg
 
 

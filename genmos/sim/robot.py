@@ -126,18 +126,24 @@ class SimWorld:
         keep = (t >= cam.near) & (t <= cam.far)
         return (p + t[keep, None] * dirs[keep]).astype(np.float32)
 
-    def region_cloud(self) -> np.ndarray:
+    def region_cloud(self, step: float | None = None) -> np.ndarray:
         """(N, 3) float32 points of every scene surface inside the search region: obstacle faces on a
-        grid of about res / 2 (minus points buried inside other obstacles) and the environment cloud
-        (without the targets)."""
-        rmin = self.scene.region_min - 1e-6
-        rmax = self.scene.region_max + 1e-6
+        grid of about ``step`` (default res / 2; minus points buried inside other obstacles) and the
+        environment cloud (without the targets)."""
+        return self.box_cloud(self.scene.region_min, self.scene.region_max, step)
+
+    def box_cloud(self, box_min, box_max, step: float | None = None) -> np.ndarray:
+        """:meth:`region_cloud` restricted to the box ``box_min``..``box_max`` (world m) and the
+        search region (a local region of hierarchical search)."""
+        rmin = np.maximum(self.scene.region_min, np.asarray(box_min, float)) - 1e-6
+        rmax = np.minimum(self.scene.region_max, np.asarray(box_max, float)) + 1e-6
+        step = self.res / 2 if step is None else float(step)
         parts = []
         if len(self.obstacle_min):
             lo = np.maximum(self.obstacle_min, rmin)
             hi = np.minimum(self.obstacle_max, rmax)
             ok = (hi > lo).all(axis=1)
-            pts = geo.box_surface_points(lo[ok], hi[ok], self.res / 2)
+            pts = geo.box_surface_points(lo[ok], hi[ok], step)
             # faces clipped by the region boundary are not surfaces: keep original faces only
             on_face = geo.points_in_boxes(pts, self.obstacle_min, self.obstacle_max) & ~geo.points_in_boxes(
                 pts, self.obstacle_min, self.obstacle_max, strict=True)
@@ -180,6 +186,9 @@ class SimRobot:
       ``false_positive`` somewhere in the frustum. With ``boxes`` a detection carries a box of the
       target's size whose center has Gaussian noise of ``box_noise`` m per axis; otherwise label-only.
       With ``depth_cloud`` each observation carries the depth camera's points.
+    - ``region_cloud`` samples the scene's faces every ``region_step`` m (a coarser cloud for the
+      global level of hierarchical search); ``local_cloud(center, size)`` gives a box of it at the
+      world's full sampling (the cloud a stay asks for).
     - ``signal_find`` confirms a declared id only when that target is visible from the current pose
       (the detector's test, without its randomness) and the declared location lies inside its true
       box grown by ``world.find_tolerance``; every other declared id is a false find
@@ -187,12 +196,13 @@ class SimRobot:
     """
 
     def __init__(self, world: SimWorld, rng: np.random.Generator, box_noise: float = 0.01,
-                 depth_cloud: bool = False):
+                 depth_cloud: bool = False, region_step: float | None = None):
         self.world = world
         self.scene = world.scene
         self.rng = rng
         self.box_noise = float(box_noise)
         self.send_depth_cloud = depth_cloud
+        self.region_step = region_step  # sampling of region_cloud (None: the world's res / 2)
         self.position = np.asarray(self.scene.start_position, dtype=np.float64)
         self.orientation = geo.quat_from_yaw_pitch(np.radians(self.scene.start_yaw_deg),
                                                    np.radians(self.scene.start_pitch_deg))
@@ -213,7 +223,12 @@ class SimRobot:
         return Pose(tuple(float(x) for x in self.position), tuple(float(x) for x in self.orientation))
 
     def region_cloud(self) -> np.ndarray:
-        return self.world.region_cloud()
+        return self.world.region_cloud(self.region_step)
+
+    def local_cloud(self, center, size) -> np.ndarray:
+        """The cloud of a local region (hierarchical search's stay) at the world's full sampling."""
+        c, h = np.asarray(center, float), np.asarray(size, float) / 2
+        return self.world.box_cloud(c - h, c + h)
 
     def observe(self) -> Observation:
         d = self.scene.detector

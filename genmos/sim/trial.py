@@ -43,6 +43,8 @@ class TrialSpec:
     agent_true_positive: float | None = None  # the agent's detector model (None: scene's agent_detector / true)
     agent_false_positive: float | None = None
     place: str | None = None  # "surface" | "free": replaces every object's placement (None: the scene's)
+    hierarchical: dict | None = None  # hierarchical search with these hierarchical.* keys (None: flat)
+    region_step: float | None = None  # sampling of the robot's region cloud, m (None: res / 2)
 
 
 @dataclass
@@ -71,7 +73,7 @@ def _config_for(scene: Scene, positions: dict[str, np.ndarray], spec: TrialSpec,
     if spec.config_yaml is None:
         return agent_config_yaml(scene, positions, prior=spec.prior, res=spec.res, octree_size=spec.octree_size,
                                  planner=planner, seed=seed, agent_true_positive=spec.agent_true_positive,
-                                 agent_false_positive=spec.agent_false_positive)
+                                 agent_false_positive=spec.agent_false_positive, hierarchical=spec.hierarchical)
     try:
         cfg = yaml.safe_load(spec.config_yaml)
     except yaml.YAMLError as e:
@@ -136,7 +138,8 @@ def run_trial(client, scene: Scene, spec: TrialSpec, seed: int, trial: int = 0, 
     scene = with_placement(scene, spec.place)
     positions = place_objects(scene, seed, trial)
     world = SimWorld(scene, positions, res=spec.res)
-    robot = SimRobot(world, np.random.default_rng([seed, 1]), depth_cloud=spec.depth_cloud)
+    robot = SimRobot(world, np.random.default_rng([seed, 1]), depth_cloud=spec.depth_cloud,
+                     region_step=spec.region_step)
     config_yaml = _config_for(scene, positions, spec, seed)
     robot_id = robot_id or f"sim-{scene.name}-{seed}"
     step_cb = (lambda *a, **kw: on_step(robot, *a, **kw)) if on_step is not None else None

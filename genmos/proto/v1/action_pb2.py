@@ -27,7 +27,7 @@ from genmos.proto.v1 import geometry_pb2 as genmos_dot_v1_dot_geometry__pb2
 from google.protobuf import duration_pb2 as google_dot_protobuf_dot_duration__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x16genmos/v1/action.proto\x12\tgenmos.v1\x1a\x18genmos/v1/geometry.proto\x1a\x1egoogle/protobuf/duration.proto\"V\n\rMoveViewpoint\x12\x1d\n\x04goal\x18\x01 \x01(\x0b\x32\x0f.genmos.v1.Pose\x12\x0f\n\x07node_id\x18\x02 \x01(\x05\x12\x15\n\rexpected_cost\x18\x03 \x01(\x01\"F\n\x0eObjectLocation\x12\x11\n\tobject_id\x18\x01 \x01(\t\x12!\n\x08position\x18\x02 \x01(\x0b\x32\x0f.genmos.v1.Vec3\"H\n\x04\x46ind\x12\x12\n\nobject_ids\x18\x01 \x03(\t\x12,\n\tlocations\x18\x02 \x03(\x0b\x32\x19.genmos.v1.ObjectLocation\"x\n\x06\x41\x63tion\x12\x11\n\taction_id\x18\x01 \x01(\t\x12\x32\n\x0emove_viewpoint\x18\x02 \x01(\x0b\x32\x18.genmos.v1.MoveViewpointH\x00\x12\x1f\n\x04\x66ind\x18\x03 \x01(\x0b\x32\x0f.genmos.v1.FindH\x00\x42\x06\n\x04kind\"b\n\tPlanStats\x12\x10\n\x08num_sims\x18\x01 \x01(\r\x12\x30\n\rplanning_time\x18\x02 \x01(\x0b\x32\x19.google.protobuf.Duration\x12\x11\n\tmax_depth\x18\x03 \x01(\r\"%\n\x11PlanActionRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\"n\n\x12PlanActionResponse\x12!\n\x06\x61\x63tion\x18\x01 \x01(\x0b\x32\x11.genmos.v1.Action\x12#\n\x05stats\x18\x02 \x01(\x0b\x32\x14.genmos.v1.PlanStats\x12\x10\n\x08warnings\x18\x03 \x03(\tb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x16genmos/v1/action.proto\x12\tgenmos.v1\x1a\x18genmos/v1/geometry.proto\x1a\x1egoogle/protobuf/duration.proto\"l\n\rMoveViewpoint\x12\x1d\n\x04goal\x18\x01 \x01(\x0b\x32\x0f.genmos.v1.Pose\x12\x0f\n\x07node_id\x18\x02 \x01(\x05\x12\x15\n\rexpected_cost\x18\x03 \x01(\x01\x12\x14\n\x0cglobal_place\x18\x04 \x01(\x08\"T\n\x04Stay\x12&\n\rregion_center\x18\x01 \x01(\x0b\x32\x0f.genmos.v1.Vec3\x12$\n\x0bregion_size\x18\x02 \x01(\x0b\x32\x0f.genmos.v1.Vec3\"F\n\x0eObjectLocation\x12\x11\n\tobject_id\x18\x01 \x01(\t\x12!\n\x08position\x18\x02 \x01(\x0b\x32\x0f.genmos.v1.Vec3\"H\n\x04\x46ind\x12\x12\n\nobject_ids\x18\x01 \x03(\t\x12,\n\tlocations\x18\x02 \x03(\x0b\x32\x19.genmos.v1.ObjectLocation\"\x99\x01\n\x06\x41\x63tion\x12\x11\n\taction_id\x18\x01 \x01(\t\x12\x32\n\x0emove_viewpoint\x18\x02 \x01(\x0b\x32\x18.genmos.v1.MoveViewpointH\x00\x12\x1f\n\x04\x66ind\x18\x03 \x01(\x0b\x32\x0f.genmos.v1.FindH\x00\x12\x1f\n\x04stay\x18\x04 \x01(\x0b\x32\x0f.genmos.v1.StayH\x00\x42\x06\n\x04kind\"b\n\tPlanStats\x12\x10\n\x08num_sims\x18\x01 \x01(\r\x12\x30\n\rplanning_time\x18\x02 \x01(\x0b\x32\x19.google.protobuf.Duration\x12\x11\n\tmax_depth\x18\x03 \x01(\r\"%\n\x11PlanActionRequest\x12\x10\n\x08robot_id\x18\x01 \x01(\t\"n\n\x12PlanActionResponse\x12!\n\x06\x61\x63tion\x18\x01 \x01(\x0b\x32\x11.genmos.v1.Action\x12#\n\x05stats\x18\x02 \x01(\x0b\x32\x14.genmos.v1.PlanStats\x12\x10\n\x08warnings\x18\x03 \x03(\tb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -35,17 +35,19 @@ _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'genmos.v1.action_pb2', _glo
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
   _globals['_MOVEVIEWPOINT']._serialized_start=95
-  _globals['_MOVEVIEWPOINT']._serialized_end=181
-  _globals['_OBJECTLOCATION']._serialized_start=183
-  _globals['_OBJECTLOCATION']._serialized_end=253
-  _globals['_FIND']._serialized_start=255
-  _globals['_FIND']._serialized_end=327
-  _globals['_ACTION']._serialized_start=329
-  _globals['_ACTION']._serialized_end=449
-  _globals['_PLANSTATS']._serialized_start=451
-  _globals['_PLANSTATS']._serialized_end=549
-  _globals['_PLANACTIONREQUEST']._serialized_start=551
-  _globals['_PLANACTIONREQUEST']._serialized_end=588
-  _globals['_PLANACTIONRESPONSE']._serialized_start=590
-  _globals['_PLANACTIONRESPONSE']._serialized_end=700
+  _globals['_MOVEVIEWPOINT']._serialized_end=203
+  _globals['_STAY']._serialized_start=205
+  _globals['_STAY']._serialized_end=289
+  _globals['_OBJECTLOCATION']._serialized_start=291
+  _globals['_OBJECTLOCATION']._serialized_end=361
+  _globals['_FIND']._serialized_start=363
+  _globals['_FIND']._serialized_end=435
+  _globals['_ACTION']._serialized_start=438
+  _globals['_ACTION']._serialized_end=591
+  _globals['_PLANSTATS']._serialized_start=593
+  _globals['_PLANSTATS']._serialized_end=691
+  _globals['_PLANACTIONREQUEST']._serialized_start=693
+  _globals['_PLANACTIONREQUEST']._serialized_end=730
+  _globals['_PLANACTIONRESPONSE']._serialized_start=732
+  _globals['_PLANACTIONRESPONSE']._serialized_end=842
 # @@protoc_insertion_point(module_scope)

@@ -12,14 +12,24 @@ from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 DESCRIPTOR: _descriptor.FileDescriptor
 
 class MoveViewpoint(_message.Message):
-    __slots__ = ("goal", "node_id", "expected_cost")
+    __slots__ = ("goal", "node_id", "expected_cost", "global_place")
     GOAL_FIELD_NUMBER: _ClassVar[int]
     NODE_ID_FIELD_NUMBER: _ClassVar[int]
     EXPECTED_COST_FIELD_NUMBER: _ClassVar[int]
+    GLOBAL_PLACE_FIELD_NUMBER: _ClassVar[int]
     goal: _geometry_pb2.Pose
     node_id: int
     expected_cost: float
-    def __init__(self, goal: _Optional[_Union[_geometry_pb2.Pose, _Mapping]] = ..., node_id: _Optional[int] = ..., expected_cost: _Optional[float] = ...) -> None: ...
+    global_place: bool
+    def __init__(self, goal: _Optional[_Union[_geometry_pb2.Pose, _Mapping]] = ..., node_id: _Optional[int] = ..., expected_cost: _Optional[float] = ..., global_place: _Optional[bool] = ...) -> None: ...
+
+class Stay(_message.Message):
+    __slots__ = ("region_center", "region_size")
+    REGION_CENTER_FIELD_NUMBER: _ClassVar[int]
+    REGION_SIZE_FIELD_NUMBER: _ClassVar[int]
+    region_center: _geometry_pb2.Vec3
+    region_size: _geometry_pb2.Vec3
+    def __init__(self, region_center: _Optional[_Union[_geometry_pb2.Vec3, _Mapping]] = ..., region_size: _Optional[_Union[_geometry_pb2.Vec3, _Mapping]] = ...) -> None: ...
 
 class ObjectLocation(_message.Message):
     __slots__ = ("object_id", "position")
@@ -38,14 +48,16 @@ class Find(_message.Message):
     def __init__(self, object_ids: _Optional[_Iterable[str]] = ..., locations: _Optional[_Iterable[_Union[ObjectLocation, _Mapping]]] = ...) -> None: ...
 
 class Action(_message.Message):
-    __slots__ = ("action_id", "move_viewpoint", "find")
+    __slots__ = ("action_id", "move_viewpoint", "find", "stay")
     ACTION_ID_FIELD_NUMBER: _ClassVar[int]
     MOVE_VIEWPOINT_FIELD_NUMBER: _ClassVar[int]
     FIND_FIELD_NUMBER: _ClassVar[int]
+    STAY_FIELD_NUMBER: _ClassVar[int]
     action_id: str
     move_viewpoint: MoveViewpoint
     find: Find
-    def __init__(self, action_id: _Optional[str] = ..., move_viewpoint: _Optional[_Union[MoveViewpoint, _Mapping]] = ..., find: _Optional[_Union[Find, _Mapping]] = ...) -> None: ...
+    stay: Stay
+    def __init__(self, action_id: _Optional[str] = ..., move_viewpoint: _Optional[_Union[MoveViewpoint, _Mapping]] = ..., find: _Optional[_Union[Find, _Mapping]] = ..., stay: _Optional[_Union[Stay, _Mapping]] = ...) -> None: ...
 
 class PlanStats(_message.Message):
     __slots__ = ("num_sims", "planning_time", "max_depth")

@@ -220,13 +220,17 @@ class ListenServerRequest(_message.Message):
     def __init__(self, robot_id: _Optional[str] = ...) -> None: ...
 
 class ListenServerResponse(_message.Message):
-    __slots__ = ("time", "type", "state", "message")
+    __slots__ = ("time", "type", "state", "message", "region_center", "region_size")
     TIME_FIELD_NUMBER: _ClassVar[int]
     TYPE_FIELD_NUMBER: _ClassVar[int]
     STATE_FIELD_NUMBER: _ClassVar[int]
     MESSAGE_FIELD_NUMBER: _ClassVar[int]
+    REGION_CENTER_FIELD_NUMBER: _ClassVar[int]
+    REGION_SIZE_FIELD_NUMBER: _ClassVar[int]
     time: _timestamp_pb2.Timestamp
     type: ServerEventType
     state: AgentState
     message: str
-    def __init__(self, time: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., type: _Optional[_Union[ServerEventType, str]] = ..., state: _Optional[_Union[AgentState, str]] = ..., message: _Optional[str] = ...) -> None: ...
+    region_center: _geometry_pb2.Vec3
+    region_size: _geometry_pb2.Vec3
+    def __init__(self, time: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., type: _Optional[_Union[ServerEventType, str]] = ..., state: _Optional[_Union[AgentState, str]] = ..., message: _Optional[str] = ..., region_center: _Optional[_Union[_geometry_pb2.Vec3, _Mapping]] = ..., region_size: _Optional[_Union[_geometry_pb2.Vec3, _Mapping]] = ...) -> None: ...

@@ -27,6 +27,7 @@ _BENCHES = {
     "fairness": ("genmos.bench.fairness", "one robot's latency while other robots load the server"),
     "thesis": ("genmos.bench.thesis", "the thesis simulation table"),
     "load": ("genmos.bench.load", "PlanAction throughput and latency with 1..N robot processes"),
+    "hierarchical": ("genmos.bench.hierarchical", "hierarchical 2D + 3D search vs flat 3D on the large scenes"),
     "suite": ("genmos.bench.suite", "every scene x every planner type, paired seeds, into docs/benchmarks.md"),
 }
 

@@ -156,6 +156,7 @@ def render() -> str:
     lines += _table("reward", _doc(C.RewardConfig), C.RewardConfig, "reward.")
     lines += _table("motion", _doc(C.MotionConfig), C.MotionConfig, "motion.")
     lines += _table("planner", _doc(C.PlannerConfig), C.PlannerConfig, "planner.")
+    lines += _table("hierarchical", _doc(C.HierarchicalConfig), C.HierarchicalConfig, "hierarchical.")
     return "\n".join(lines).rstrip() + "\n"
 
 

@@ -1,9 +1,9 @@
 version: 1
 name: multi-room
 # A 14 x 10 m floor of four 7 x 5 m rooms (hierarchical search: larger than one 3.2 m local octree).
-# Walls 1.9 m high with 1 m doorways: the hall wall x = 0 has one door at y = 0, the two room walls
-# y = 0 have doors at x = -3.5 and x = +3.5, so every room is reached through a door and a straight
-# line between rooms is usually blocked. Furniture: tables (legs, tops at 0.72-0.76 m), a sofa, a
+# Walls 1.9 m high with 1 m doorways: the wall x = 0 has doors at y = -2.5 and y = +2.5, the two
+# room walls y = 0 have doors at x = -3.5 and x = +3.5, so every room is reached through a door and
+# a straight line between rooms is usually blocked. Furniture: tables (legs, tops at 0.72-0.76 m), a sofa, a
 # bed, shelves. Two 0.12 m targets in different rooms; across the trials they sit under a table, on
 # a table, on a shelf board or on the floor behind the sofa (trial k uses entry k mod 4).
 # Hard because: the targets are rooms apart (doorways force long paths around walls), half of the
@@ -24,9 +24,10 @@ obstacles:
   - {name: wall-north, min: [-7.0, 5.0, 0.0], max: [7.0, 5.1, 1.9]}
   - {name: wall-west, min: [-7.1, -5.0, 0.0], max: [-7.0, 5.0, 1.9]}
   - {name: wall-east, min: [7.0, -5.0, 0.0], max: [7.1, 5.0, 1.9]}
-  # the wall x = 0 between the west and east rooms, door y in [-0.5, 0.5]
-  - {name: wall-mid-s, min: [-0.05, -5.0, 0.0], max: [0.05, -0.5, 1.9]}
-  - {name: wall-mid-n, min: [-0.05, 0.5, 0.0], max: [0.05, 5.0, 1.9]}
+  # the wall x = 0 between the west and east rooms, doors y in [-3, -2] and [2, 3]
+  - {name: wall-mid-s, min: [-0.05, -5.0, 0.0], max: [0.05, -3.0, 1.9]}
+  - {name: wall-mid-c, min: [-0.05, -2.0, 0.0], max: [0.05, 2.0, 1.9]}
+  - {name: wall-mid-n, min: [-0.05, 3.0, 0.0], max: [0.05, 5.0, 1.9]}
   # the walls y = 0 between the south and north rooms, doors x in [-4, -3] and [3, 4]
   - {name: wall-w-1, min: [-7.0, -0.05, 0.0], max: [-4.0, 0.05, 1.9]}
   - {name: wall-w-2, min: [-3.0, -0.05, 0.0], max: [-0.05, 0.05, 1.9]}
@@ -41,10 +42,10 @@ obstacles:
   # north-west room: a sofa (seat and back) and a shelf
   - {name: sofa-seat, min: [-6.0, 3.5, 0.0], max: [-4.0, 4.3, 0.45]}
   - {name: sofa-back, min: [-6.0, 4.3, 0.0], max: [-4.0, 4.5, 0.9]}
-  - {name: shelf-board-1, min: [-1.0, 3.0, 0.4], max: [-0.1, 3.6, 0.43]}
-  - {name: shelf-board-2, min: [-1.0, 3.0, 0.9], max: [-0.1, 3.6, 0.93]}
-  - {name: shelf-side-1, min: [-1.0, 2.95, 0.0], max: [-0.1, 3.0, 1.2]}
-  - {name: shelf-side-2, min: [-1.0, 3.6, 0.0], max: [-0.1, 3.65, 1.2]}
+  - {name: shelf-board-1, min: [-1.0, 3.6, 0.4], max: [-0.1, 4.2, 0.43]}
+  - {name: shelf-board-2, min: [-1.0, 3.6, 0.9], max: [-0.1, 4.2, 0.93]}
+  - {name: shelf-side-1, min: [-1.0, 3.55, 0.0], max: [-0.1, 3.6, 1.2]}
+  - {name: shelf-side-2, min: [-1.0, 4.2, 0.0], max: [-0.1, 4.25, 1.2]}
   # south-east room: a bed and a desk
   - {name: bed, min: [4.5, -4.9, 0.0], max: [6.5, -3.0, 0.55]}
   - {name: desk-top, min: [1.0, -4.6, 0.72], max: [2.4, -3.9, 0.76]}
@@ -61,7 +62,7 @@ objects:
   - id: cup
     size: 0.12
     # on the NE table, on the SE desk, under the NE table, on the NW shelf's lower board
-    positions: [[3.8, 2.5, 0.82], [1.7, -4.2, 0.82], [3.6, 2.6, 0.06], [-0.5, 3.3, 0.49]]
+    positions: [[3.8, 2.5, 0.82], [1.7, -4.2, 0.82], [3.6, 2.6, 0.06], [-0.5, 3.9, 0.49]]
   - id: toy
     size: 0.12
     # under the SW table, behind the sofa (floor), on the SE bed, on the SW floor by the wall

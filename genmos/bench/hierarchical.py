@@ -36,6 +36,7 @@ METHODS = ("hierarchical-pouct", "hierarchical-greedy", "flat-3d")
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenes", default="multi-room,open-hall", help="scene names under scenes/large/")
     p.add_argument("--trials", type=int, default=20, help="seeds per scene and method")
+    p.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + trials - 1")
     p.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated, of {METHODS}")
     p.add_argument("--res", type=float, default=0.1, help="local octree resolution, m")
     p.add_argument("--local-octree", type=int, default=32, help="local octree size (cells per side)")
@@ -166,7 +167,7 @@ def run(args) -> int:
     t_start = time.perf_counter()
     picture = args.picture
     try:
-        for seed in range(args.trials):
+        for seed in range(args.first_seed, args.first_seed + args.trials):
             for scene in scenes:
                 for method in methods:
                     if args.max_wall_s is not None and time.perf_counter() - t_start > args.max_wall_s:
@@ -181,7 +182,7 @@ def run(args) -> int:
     finally:
         client.close()
         server.stop(0.5)
-    summary = {"summary": summarize(records) if records else [],
+    summary = {"summary": summarize(records) if records else [], "seeds": sorted({r["seed"] for r in records}),
                "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
                "command": "genmos bench hierarchical " + " ".join(sys.argv[3:])}
     print(json.dumps(summary, indent=1))

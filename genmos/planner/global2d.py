@@ -201,7 +201,6 @@ class GlobalLevel:
         if self._free is not None:
             return self._free
         h = self.config.hierarchical
-        S = self.region.octree_size
         free = self.column_mask.copy()
         if len(self.band_points):
             ij = np.argwhere(free)

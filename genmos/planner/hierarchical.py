@@ -40,7 +40,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from genmos.config import AgentConfig, OccupancyPrior, PlannerConfig
-from genmos.errors import InvalidInputError, PlannerNotSetError, SearchFinishedError, UnknownObjectError
+from genmos.errors import (
+    InvalidInputError,
+    PlannerNotSetError,
+    SearchFinishedError,
+    UnknownObjectError,
+)
 from genmos.octree._checks import check_cloud
 from genmos.octree.belief import OctreeBelief
 from genmos.octree.camera import FrustumCamera
@@ -187,7 +192,7 @@ class HierarchicalAgent:
     # --- region / planner ---------------------------------------------------------------
     def _keep_points(self, cloud: np.ndarray) -> None:
         """Keep one point per local-resolution voxel inside the region (bounded by its volume)."""
-        keys, inside = self.region.world_to_grid(cloud)
+        _, inside = self.region.world_to_grid(cloud)
         pts = cloud[inside]
         if not len(pts):
             return
@@ -472,7 +477,7 @@ class HierarchicalAgent:
             return ObservationSummary(summary.visible_world, summary.num_visible, num_labeled)
         keys = np.unique(np.concatenate([o.keys for o in obs.values()]), axis=0) if obs else np.zeros((0, 3), int)
         vis = self.region.grid_to_world(keys) if len(keys) else np.zeros((0, 3))
-        return ObservationSummary(vis, int(len(keys)), {oid: (obs[oid].num_labeled if oid in obs else 0)
+        return ObservationSummary(vis, len(keys), {oid: (obs[oid].num_labeled if oid in obs else 0)
                                                          for oid in self._ids})
 
     def mark_unreachable(self, planned) -> bool:

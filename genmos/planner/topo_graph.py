@@ -37,7 +37,7 @@ class TopoGraph:
 
     @property
     def num_nodes(self) -> int:
-        return int(len(self.cells))
+        return len(self.cells)
 
     def neighbors(self, n: int) -> list[int]:
         e = self.edges

@@ -11,7 +11,13 @@ import numpy as np
 import pytest
 
 from genmos.config import PlannerConfig, load_agent_config
-from genmos.errors import InvalidConfigError, InvalidInputError, PlannerNotSetError, UnknownObjectError
+from genmos.errors import (
+    InvalidConfigError,
+    InvalidInputError,
+    InvalidPoseError,
+    PlannerNotSetError,
+    UnknownObjectError,
+)
 from genmos.octree.observation import Detection, VolumetricObservation
 from genmos.planner.agent import PlannedFind, PlannedMove
 from genmos.planner.global2d import Belief2D, GlobalLevel
@@ -292,7 +298,7 @@ def test_agent_update_rejects_bad_input_unchanged():
         agent.update(START, [Detection("zzz")])
     with pytest.raises(UnknownObjectError):
         agent.update(START, [], objects_found=["zzz"])
-    with pytest.raises(Exception):
+    with pytest.raises(InvalidPoseError):
         agent.update([0, 0, 0, 0, 0, 0, 0], [])
     with pytest.raises(InvalidInputError):
         agent.update(START, ["not a detection"])

@@ -489,10 +489,13 @@ class AgentConfig(_Strict):
 
     @model_validator(mode="after")
     def _check(self) -> AgentConfig:
-        if self.is_hierarchical:
-            check_hierarchical(self)
-        else:
-            check_cube_covers_region(self.search_region)
+        try:
+            if self.is_hierarchical:
+                check_hierarchical(self)
+            else:
+                check_cube_covers_region(self.search_region)
+        except ValueError as e:
+            raise ValueError(f"{_ROOT_KEY}search_region: {e}") from None
         ids = [o.id for o in self.objects]
         if len(set(ids)) != len(ids):
             raise ValueError(f"object ids must be unique, got {ids}")
@@ -616,11 +619,17 @@ def check_reach_meets_region(config: AgentConfig, center) -> None:
             )
 
 
+_ROOT_KEY = "\x00key:"  # a top-level check's message that names its own key starts with this
+
+
 def _format_error(err: ValidationError) -> str:
     parts = []
     for e in err.errors():
         key = ".".join(str(p) for p in e["loc"]) or "<root>"
         msg = e["msg"].removeprefix("Value error, ")
+        if msg.startswith(_ROOT_KEY):
+            parts.append(msg.removeprefix(_ROOT_KEY))
+            continue
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
         elif e["type"].endswith("_type"):  # strict types: say what was given

@@ -34,8 +34,8 @@ import threading
 import time
 from pathlib import Path
 
-from genmos.config import AgentConfig
-from genmos.errors import UnknownAgentError
+from genmos.config import AgentConfig, load_agent_config
+from genmos.errors import PreconditionError, UnknownAgentError
 from genmos.proto.v1 import action_pb2, agent_pb2, observation_pb2
 from genmos.server.agent_state import AgentUnpickler, planned_from_sections
 from genmos.server.backends import AgentHost, InlineHost
@@ -311,6 +311,13 @@ class CheckpointingServicer(GenMOSServicer):
         )
 
     def CreateAgent(self, request, context):
+        self.limits.check_config_text(request.config_yaml)
+        config = load_agent_config(request.config_yaml, max_objects=self.limits.max_objects)
+        if config.is_hierarchical:
+            raise PreconditionError(
+                "hierarchical agents (search: hierarchical) cannot be checkpointed yet: run this agent on "
+                "a server without --state-dir"
+            )
         return self._saved(request.robot_id, super().CreateAgent(request, context))
 
     def UpdateSearchRegion(self, request, context):

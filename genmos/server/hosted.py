@@ -31,7 +31,12 @@ class AgentStatus(NamedTuple):
 
 
 def make_agent(config, cloud, pose):
-    """A new core agent for ``config`` from its first cloud and camera pose."""
+    """A new core agent for ``config`` from its first cloud and camera pose: a HierarchicalAgent
+    for hierarchical search (``config.is_hierarchical``), else a SearchAgent."""
+    if config.is_hierarchical:
+        from genmos.planner.hierarchical import HierarchicalAgent
+
+        return HierarchicalAgent(config, cloud, pose)
     from genmos.planner.agent import SearchAgent  # heavy: imported on first use
 
     return SearchAgent(config, cloud, pose)

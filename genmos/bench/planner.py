@@ -1,15 +1,16 @@
 """``genmos bench planner``: POUCT simulations per second, plan time and view-graph time.
 
-Per scene and prior: ``sims_per_s`` at planning_time = 1 s without early stop,
-``plan_ms`` at num_sims = 200 without early stop, ``plan_adaptive_ms`` and
-``adaptive_sims`` (the default early stop, at most 2,000 simulations),
-``mr_plan_ms`` (MR-POUCT, levels 0-2, 200 simulations in all), ``views_ms``
+Per scene and prior: ``sims_per_s`` at planning_time = 1 s (``--planning-time``) without early
+stop, ``plan_ms`` at num_sims = 200 (``--num-sims``) without early stop, ``plan_adaptive_ms`` and
+``adaptive_sims`` (the default early stop, at most 10 x num_sims = 2,000 simulations),
+``mr_plan_ms`` (MR-POUCT, levels 0-2, num_sims simulations in all), ``views_ms``
 (choosing every node's look directions), ``graph_ms`` (sample a view graph),
 ``vis_ms`` (the per-node visibility cache of one graph: six octree-camera ray
 casts per node), ``max_depth_reached`` (deepest tree node after the 1 s plan). Scenes: the
 two-tables cloud built here (3.2 x 3.2 x 2.4 m at 0.1 m, octree 32, two
 targets, 10 nodes) with uniform and occupancy priors, and the lab121 lidar map
-from ``../shared/data/lab121`` when present.
+from ``../shared/data/lab121`` when present (``--scenes`` picks; times are medians, or the best
+for graph_ms, over ``--repeats``).
 """
 
 from __future__ import annotations
@@ -82,7 +83,8 @@ def _lab121_config() -> tuple[dict, np.ndarray, np.ndarray] | str:
     return cfg, cloud, pose
 
 
-def measure(cfg_dict: dict, cloud: np.ndarray, pose7: np.ndarray, repeats: int = 5) -> dict:
+def measure(cfg_dict: dict, cloud: np.ndarray, pose7: np.ndarray, repeats: int = 5, planning_time: float = 1.0,
+            num_sims: int = 200) -> dict:
     """Timings of one scene/prior (see the module doc)."""
     from genmos.config import PlannerConfig, load_agent_config
     from genmos.planner.agent import SearchAgent
@@ -101,7 +103,7 @@ def measure(cfg_dict: dict, cloud: np.ndarray, pose7: np.ndarray, repeats: int =
     for p in g.positions_world:
         node_visibility(agent.region, agent.occupancy, p, agent._reach_m())
     vis_s = time.perf_counter() - t
-    agent.set_planner(PlannerConfig(type="pouct", planning_time=1.0, stop_stable=0))
+    agent.set_planner(PlannerConfig(type="pouct", planning_time=planning_time, stop_stable=0))
     agent.prepare_planning()
     agent.set_look_views(range(agent.problem.num_nodes))
     agent.planner.plan(agent)  # warm-up (view and observation caches)
@@ -125,9 +127,9 @@ def measure(cfg_dict: dict, cloud: np.ndarray, pose7: np.ndarray, repeats: int =
             sims.append(planned.stats["num_sims"])
         return 1000 * float(np.median(ts)), float(np.median(sims))
 
-    plan_ms, _ = plan_times(PlannerConfig(type="pouct", num_sims=200, stop_stable=0))
-    adaptive_ms, adaptive_sims = plan_times(PlannerConfig(type="pouct", num_sims=2000))
-    mr_ms, _ = plan_times(PlannerConfig(type="mr-pouct", num_sims=200, stop_stable=0))
+    plan_ms, _ = plan_times(PlannerConfig(type="pouct", num_sims=num_sims, stop_stable=0))
+    adaptive_ms, adaptive_sims = plan_times(PlannerConfig(type="pouct", num_sims=10 * num_sims))
+    mr_ms, _ = plan_times(PlannerConfig(type="mr-pouct", num_sims=num_sims, stop_stable=0))
     return {
         "sims_per_s": round(sims_per_s, 1),
         "plan_ms": round(plan_ms, 2),
@@ -146,25 +148,36 @@ def two_tables_start() -> np.ndarray:
     return np.array([0.8, -0.8, 1.2, 0.0, 0.0, np.sin(3 * np.pi / 8), np.cos(3 * np.pi / 8)])
 
 
-def run_all() -> dict:
-    out: dict = {"two-tables": {}}
-    cloud = box_cloud(TWO_TABLES_BOXES)
-    for prior in ("occupancy", "uniform"):
-        out["two-tables"][prior] = measure(two_tables_config(prior), cloud, two_tables_start())
+def run_all(scenes=("two-tables", "lab121"), **kw) -> dict:
+    """Timings per scene and prior (``kw``: :func:`measure`'s repeats, planning_time, num_sims)."""
+    out: dict = {}
+    if "two-tables" in scenes:
+        cloud = box_cloud(TWO_TABLES_BOXES)
+        out["two-tables"] = {prior: measure(two_tables_config(prior), cloud, two_tables_start(), **kw)
+                             for prior in ("occupancy", "uniform")}
+    if "lab121" not in scenes:
+        return out
     lab = _lab121_config()
     if isinstance(lab, str):
         out["lab121"] = {"skipped": lab}
     else:
         cfg, cloud, pose = lab
-        out["lab121"] = {"occupancy": measure(cfg, cloud, pose)}
+        out["lab121"] = {"occupancy": measure(cfg, cloud, pose, **kw)}
     return out
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object (default: indented JSON)")
+    parser.add_argument("--scenes", nargs="+", choices=("two-tables", "lab121"), default=["two-tables", "lab121"],
+                        help="scenes to measure")
+    parser.add_argument("--repeats", type=int, default=5, help="repeats per timing (>= 1)")
+    parser.add_argument("--planning-time", type=float, default=1.0, help="s of the sims_per_s plan")
+    parser.add_argument("--num-sims", type=int, default=200, help="simulations of plan_ms and mr_plan_ms")
 
 
 def run(args: argparse.Namespace) -> int:
-    res = run_all()
+    if args.repeats < 1 or args.num_sims < 1 or not args.planning_time > 0:
+        raise SystemExit("genmos bench planner: --repeats and --num-sims must be >= 1, --planning-time > 0")
+    res = run_all(args.scenes, repeats=args.repeats, planning_time=args.planning_time, num_sims=args.num_sims)
     print(json.dumps(res) if args.json else json.dumps(res, indent=2))
     return 0

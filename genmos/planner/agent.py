@@ -17,7 +17,8 @@ first unfound target's camera, level, cached node visibility for occlusion)
 holds the most belief of the unfound targets not already covered by the
 node's earlier views; when the node sees no belief mass, one view toward the
 highest-probability coarse node of any unfound target. The camera is kept
-level (no roll). They are the model's ``views`` (``SearchProblem.set_views``),
+level in the world (no roll: its left axis is horizontal in the world frame, also in a region
+rotated with pitch or roll). They are the model's ``views`` (``SearchProblem.set_views``),
 and an executed ``Move(n, k)`` turns the camera to exactly ``views[n][k]``.
 
 View graph resampling (before planning): when the robot is not at a node
@@ -160,6 +161,7 @@ class SearchAgent:
         self.config = config
         center = pose[:3] if sr.center is None else np.asarray(sr.center, dtype=float)
         self.region = SearchRegion(center, sr.region_size, sr.octree_size, sr.res, sr.rotation)
+        self._grid_up = tuple((self.region.R.T @ np.array([0.0, 0.0, 1.0])).tolist())  # world up, grid frame
         self.occupancy = OccupancyOctree(self.region, fill_below=sr.occupancy_fill_height, inflation=sr.inflation)
         self.occupancy.insert_point_cloud(cloud)
         self._ids = [o.id for o in config.objects]
@@ -413,6 +415,7 @@ class SearchAgent:
                 motion=self.config.motion,
                 move_to=pc.move_to,
                 unreachable=self.unreachable_nodes,
+                up=self._grid_up,
             )
             if self.planner is not None:
                 self.planner.reset()
@@ -530,9 +533,9 @@ class SearchAgent:
             if nz.any():
                 Wb, mass, rel, bkeys = Wb[:, nz], mass[nz], rel[nz], bkeys[nz]
                 dirs = self._look_candidates(bkeys, mass, rel, level)
-                picked = self._greedy_directions(rel, mass, dirs, cam, k)
+                picked = self._greedy_directions(rel, mass, dirs, cam, k, self._grid_up)
                 if picked:
-                    views = [View.toward(*map(float, d)) for d, _ in picked]
+                    views = [View.toward(*map(float, d), self._grid_up) for d, _ in picked]
                     return views, [(Wb @ inside).tolist() for _, inside in picked]
         best_k, best_p = None, -1.0
         for j in unfound:
@@ -542,7 +545,7 @@ class SearchAgent:
         if best_k is None:
             return [self.robot_view], [[0.0] * J]
         d = (best_k[0] + 0.5) * float(1 << level) - origin
-        return [View.toward(*map(float, d))], [[0.0] * J]
+        return [View.toward(*map(float, d), self._grid_up)], [[0.0] * J]
 
     @staticmethod
     def _look_candidates(keys: np.ndarray, w: np.ndarray, rel: np.ndarray, level: int) -> np.ndarray:
@@ -561,17 +564,17 @@ class SearchAgent:
 
     @staticmethod
     def _greedy_directions(rel: np.ndarray, w: np.ndarray, dirs: np.ndarray, cam: CameraModel,
-                           k: int) -> list[tuple[np.ndarray, np.ndarray]]:
+                           k: int, up_dir=(0.0, 0.0, 1.0)) -> list[tuple[np.ndarray, np.ndarray]]:
         """Up to ``k`` (unit direction, inside (B,) bool) of ``dirs``, greedily: each the one whose
-        frustum (level camera, ``cam`` in cells) holds the most of the mass ``w`` not yet covered."""
+        frustum (``cam`` in cells, levelled like ``View.toward(*d, up_dir)``) holds the most of the
+        mass ``w`` not yet covered."""
         n = np.linalg.norm(dirs, axis=1)
         f = dirs[n > 1e-9] / n[n > 1e-9, None]
         if f.shape[0] == 0:
             return []
-        h = np.linalg.norm(f[:, :2], axis=1)
-        left = np.where(h[:, None] > 1e-9, np.stack([-f[:, 1], f[:, 0], np.zeros_like(h)], axis=1)
-                        / np.maximum(h, 1e-9)[:, None], np.array([0.0, 1.0, 0.0]))
-        up = np.cross(f, left)
+        views = [View.toward(*map(float, d), up_dir) for d in f]
+        left = np.array([(v.lx, v.ly, v.lz) for v in views])
+        up = np.array([(v.ux, v.uy, v.uz) for v in views])
         x = rel @ f.T  # (B, D)
         y = rel @ left.T
         z = rel @ up.T

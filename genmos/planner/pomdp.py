@@ -52,17 +52,23 @@ class View:
         self.ux, self.uy, self.uz = float(u[0]), float(u[1]), float(u[2])
 
     @staticmethod
-    def toward(dx: float, dy: float, dz: float) -> View:
-        """The view looking along (dx, dy, dz) with no roll (camera z as close to world z as possible)."""
+    def toward(dx: float, dy: float, dz: float, up: Sequence[float] = (0.0, 0.0, 1.0)) -> View:
+        """The view looking along (dx, dy, dz) with no roll: left = up x forward (normalized), so
+        the camera's up axis is as close to ``up`` (unit, in the same frame) as possible. Looking
+        along ``up`` or against it, left is grid +y made orthogonal to forward (grid +x if parallel)."""
         n = math.sqrt(dx * dx + dy * dy + dz * dz)
         if n < 1e-9:
             return View((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
         fx, fy, fz = dx / n, dy / n, dz / n
-        h = math.sqrt(fx * fx + fy * fy)
-        if h < 1e-9:  # straight up or down: left = grid +y
-            lx, ly, lz = 0.0, 1.0, 0.0
-        else:  # left = z_world x f, normalized
-            lx, ly, lz = -fy / h, fx / h, 0.0
+        ax, ay, az = float(up[0]), float(up[1]), float(up[2])
+        lx, ly, lz = ay * fz - az * fy, az * fx - ax * fz, ax * fy - ay * fx  # up x f
+        h = math.sqrt(lx * lx + ly * ly + lz * lz)
+        if h < 1e-9:  # along up: grid +y (else +x) minus its component along f
+            lx, ly, lz = (0.0, 1.0, 0.0) if abs(fy) < 0.9 else (1.0, 0.0, 0.0)
+            d = lx * fx + ly * fy + lz * fz
+            lx, ly, lz = lx - d * fx, ly - d * fy, lz - d * fz
+            h = math.sqrt(lx * lx + ly * ly + lz * lz)
+        lx, ly, lz = lx / h, ly / h, lz / h
         # up = f x left
         ux = fy * lz - fz * ly
         uy = fz * lx - fx * lz
@@ -230,6 +236,8 @@ class SearchProblem:
     that view (n, k) sees (the heuristic rollout's weights). Without it each
     node has one view along grid +x.
     ``unreachable``: nodes no Move leads to (aborted moves; the planners skip them).
+    ``up``: the world's up direction in grid coordinates (a rotated region's ``R.T @ z``); the
+    views this problem makes keep it (no roll in the world).
     """
 
     level = 0
@@ -248,6 +256,7 @@ class SearchProblem:
         motion: MotionConfig | None = None,
         move_to: str = "all",
         unreachable: Sequence[int] = (),
+        up: Sequence[float] = (0.0, 0.0, 1.0),
     ):
         if octree_size & (octree_size - 1) or octree_size < 2:
             raise ValueError(f"octree_size must be a power of two, got {octree_size}")
@@ -267,6 +276,7 @@ class SearchProblem:
         self.reward = reward
         self.motion = motion or MotionConfig()
         self.res = float(res)
+        self.up = tuple(float(c) for c in up)  # world up in grid coordinates (views keep it: no roll)
         self.rng = rng
         self.cos_tol = None if find_facing_tol_deg is None else math.cos(math.radians(find_facing_tol_deg))
         self.dist_m = [
@@ -279,7 +289,7 @@ class SearchProblem:
         self.unreachable = frozenset(int(n) for n in unreachable)  # nodes a move to is not offered
         self._obs = {}
         self._views = {}
-        plus_x = View.toward(1.0, 0.0, 0.0)
+        plus_x = View.toward(1.0, 0.0, 0.0, self.up)
         self.set_views([[plus_x] for _ in range(self.num_nodes)])
 
     def set_views(self, views: Sequence[Sequence[View]], masses: Sequence | None = None) -> None:
@@ -327,7 +337,7 @@ class SearchProblem:
         if v is None:
             p = self.node_pos[node]
             c = self.cell_center(cell)
-            v = View.toward(c[0] - p[0], c[1] - p[1], c[2] - p[2])
+            v = View.toward(c[0] - p[0], c[1] - p[1], c[2] - p[2], self.up)
             if len(self._views) > 500_000:
                 self._views.clear()
             self._views[key] = v

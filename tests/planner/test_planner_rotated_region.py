@@ -110,22 +110,61 @@ def test_move_pose_sees_what_the_model_planned(rot):
         np.testing.assert_allclose(Rg, view.matrix(), atol=1e-9)
 
 
-@pytest.mark.parametrize(
-    "rot",
-    [
-        "yaw30",
-        pytest.param("pitch17", marks=pytest.mark.xfail(
-            strict=True,
-            reason="the look directions are levelled in the region's grid frame (View.toward: left = "
-                   "z_grid x forward), so in a pitched region the world pose has the region's roll: "
-                   "the camera's +y axis tilts by up to the region pitch, against the agent's "
-                   "documented 'camera kept level (no roll)'",
-        )),
-    ],
-)
+@pytest.mark.parametrize("rot", sorted(ROTATIONS))
 def test_move_poses_keep_the_camera_level_in_the_world(rot):
     """Camera +y (left) horizontal in the WORLD frame: no roll (agent module doc, ``look_pose``)."""
     _, moves = _planned(rot)
     for m, _ in moves:
         R = Rotation.from_quat(m.camera_pose7[3:]).as_matrix()
         assert abs(R[2, 1]) < 1e-6, (rot, m.node_id, R[:, 1])
+
+
+def _world_level_frame(d_world) -> np.ndarray:
+    """Columns (forward, left, up) of a world-level camera looking along ``d_world``, from yaw and
+    pitch through scipy (extrinsic: pitch about y, then yaw about z)."""
+    d = np.asarray(d_world, float) / np.linalg.norm(d_world)
+    yaw, pitch = math.atan2(d[1], d[0]), -math.asin(d[2])
+    return Rotation.from_euler("ZY", [yaw, pitch]).as_matrix()
+
+
+@pytest.mark.parametrize("quat", [_quat_about((1, 0, 0), 17.0), _quat_about((1, 2, -0.5), 40.0),
+                                  _quat_about((0, 1, 0), -65.0), [0.0, 0.0, 0.0, 1.0]])
+def test_view_toward_with_the_world_up_is_level_in_the_world(quat):
+    """``View.toward(d_grid, R.T z)`` turned into the world (R @ matrix) is the world-level camera
+    looking along R @ d_grid, for grid directions all round (not straight up or down)."""
+    R = Rotation.from_quat(quat).as_matrix()
+    up = R.T @ np.array([0.0, 0.0, 1.0])
+    rng = np.random.default_rng(5)
+    for d in rng.normal(size=(40, 3)):
+        if abs((R @ d)[2]) > 0.95 * np.linalg.norm(d):
+            continue
+        world = R @ View.toward(*d.tolist(), up.tolist()).matrix()
+        np.testing.assert_allclose(world, _world_level_frame(R @ d), atol=1e-9)
+
+
+def test_view_toward_straight_along_up_is_a_rotation_looking_there():
+    for up in ([0.0, 0.0, 1.0], (Rotation.from_quat(_quat_about((1, 1, 0), 30.0)).as_matrix().T @ [0, 0, 1])):
+        for sign in (1.0, -1.0):
+            d = sign * np.asarray(up, float)
+            M = View.toward(*d.tolist(), list(up)).matrix()
+            np.testing.assert_allclose(M.T @ M, np.eye(3), atol=1e-9)
+            assert np.linalg.det(M) == pytest.approx(1.0)
+            np.testing.assert_allclose(M[:, 0], d / np.linalg.norm(d), atol=1e-12)
+
+
+def test_greedy_look_frusta_are_the_views_frusta_in_a_pitched_region():
+    """The agent's greedy look selection scores each direction with the frustum of the View it
+    then installs (``frustum_mask`` of ``View.toward(d, up)``), also with a tilted up."""
+    from genmos.planner.pomdp import CameraModel
+
+    up = Rotation.from_quat(_quat_about((1, 0, 0), 17.0)).as_matrix().T @ np.array([0.0, 0.0, 1.0])
+    cam = CameraModel(60.0, 1.33, 0.5, 6.0, 0.9)
+    rng = np.random.default_rng(2)
+    rel = rng.uniform(-6, 6, size=(3000, 3))
+    dirs = rng.normal(size=(12, 3))
+    w = np.ones(rel.shape[0])
+    picked = SearchAgent._greedy_directions(rel, w, dirs, cam, 12, tuple(up))
+    assert picked
+    for f, inside in picked:
+        expect = frustum_mask(rel, View.toward(*f.tolist(), tuple(up)), cam)
+        np.testing.assert_array_equal(inside, expect)

@@ -40,13 +40,12 @@ bench: setup
 proto: setup
 	$(PY) scripts/gen_proto.py
 
-# Mutation testing of genmos/octree, genmos/planner and genmos/server/convert.py (hours on
-# 2 cores; not part of `make test`). Report of survivors: out/mutants.txt; docs/testing.md.
+# Mutation testing of genmos/octree, genmos/planner and genmos/server/convert.py, each with its
+# own tests (scripts/mutants.py; hours on 2 cores, niced; not part of `make test`).
+# Report (score per package, every surviving mutant): out/mutants.txt; docs/testing.md.
 mutants: setup
 	$(PY) -m pip install -q -e '.[mutation]'
-	cd $(CURDIR) && $(VENV)/bin/mutmut run --max-children 2 || true
-	mkdir -p out && $(VENV)/bin/mutmut results > out/mutants.txt
-	@grep -c survived out/mutants.txt | xargs echo "surviving mutants:"
+	nice -n 19 $(PY) scripts/mutants.py --max-children 2
 
 lint: setup
 	$(VENV)/bin/ruff check genmos tests

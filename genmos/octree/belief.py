@@ -153,8 +153,13 @@ class OctreeBelief:
         flat = self.levels[level].ravel()
         nz = np.flatnonzero(flat)
         if k < nz.size:
-            part = np.argpartition(-flat[nz], k - 1)[:k] if k > 0 else np.empty(0, np.int64)
-            nz = nz[part]
+            if k == 0:
+                nz = nz[:0]
+            else:  # all above the k-th largest value, then the lowest-index cells equal to it
+                v = flat[nz]
+                kth = -np.partition(-v, k - 1)[k - 1]
+                above = nz[v > kth]
+                nz = np.concatenate([above, nz[v == kth][: k - above.size]])
         order = np.lexsort((nz, -flat[nz]))
         return self._export(nz[order], level)
 

@@ -1,0 +1,129 @@
+"""Mutation testing per package (``make mutants``): mutmut over genmos/octree, genmos/planner and
+genmos/server/convert.py, each package with only its own fast tests.
+
+mutmut reads its configuration from ``pyproject.toml`` in the working directory, so each package
+runs in its own copy of the repository's sources and tests, ``out/mutmut/<package>/``, whose
+``[tool.mutmut]`` names that package's files and tests (``PACKAGES``); mutmut then runs, for
+each mutant, the tests of that selection that execute the mutated function. The copies persist:
+a re-run tests only the functions changed since (mutmut's own bookkeeping). Afterwards every
+package's results are summarised, and every mutant not killed is listed, in ``--report``.
+
+    python scripts/mutants.py [octree planner convert] [--max-children N] [--report PATH]
+    python scripts/mutants.py --report-only          # summarise the runs made so far
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import filecmp
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+WORK = REPO / "out" / "mutmut"
+MUTMUT = Path(sys.executable).with_name("mutmut")
+
+# package -> (files to mutate, tests that may kill them)
+PACKAGES = {
+    "octree": (["genmos/octree/*"], ["tests/octree"]),
+    "planner": (["genmos/planner/*"], ["tests/planner"]),
+    "convert": (["genmos/server/convert.py"],
+                ["tests/server/test_server_convert_fields.py", "tests/server/test_server_errors_convert.py",
+                 "tests/server/test_server_bad_inputs.py"]),
+}
+COPIED = ["genmos", "tests", "scenes", "pyproject.toml"]
+
+
+def _sync(src: Path, dst: Path) -> None:
+    """Make ``dst`` a copy of ``src`` (files rewritten only when their content differs)."""
+    if src.is_file():
+        if not dst.exists() or not filecmp.cmp(src, dst, shallow=False):
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dst)
+        return
+    dst.mkdir(parents=True, exist_ok=True)
+    keep = set()
+    for p in src.iterdir():
+        if p.name in ("__pycache__", ".pytest_cache") or p.suffix == ".pyc":
+            continue
+        keep.add(p.name)
+        _sync(p, dst / p.name)
+    for p in dst.iterdir():
+        if p.name not in keep and p.name != "__pycache__":
+            shutil.rmtree(p) if p.is_dir() else p.unlink()
+
+
+def _toml_list(items) -> str:
+    return "[" + ", ".join(f'"{x}"' for x in items) + "]"
+
+
+def prepare(pkg: str) -> Path:
+    """``out/mutmut/<pkg>/``: the sources and tests, its pyproject limited to the package."""
+    d = WORK / pkg
+    for name in COPIED:
+        _sync(REPO / name, d / name)
+    only, tests = PACKAGES[pkg]
+    text = (REPO / "pyproject.toml").read_text()
+    text = re.sub(r"^only_mutate = .*$", f"only_mutate = {_toml_list(only)}", text, flags=re.MULTILINE)
+    text = re.sub(r"^pytest_add_cli_args_test_selection = .*$",
+                  f"pytest_add_cli_args_test_selection = {_toml_list(tests)}", text, flags=re.MULTILINE)
+    (d / "pyproject.toml").write_text(text)
+    return d
+
+
+def results(pkg: str) -> dict[str, str]:
+    """mutant name -> status of the package's run so far (empty if never run)."""
+    d = WORK / pkg
+    if not (d / "mutants").is_dir():
+        return {}
+    out = subprocess.run([str(MUTMUT), "results", "--all", "true"], cwd=d, capture_output=True, text=True,
+                         check=True).stdout
+    return dict(ln.strip().rsplit(": ", 1) for ln in out.splitlines() if ": " in ln)
+
+
+def report(path: Path) -> str:
+    """Write the per-package summary and every non-killed mutant to ``path``; return the summary."""
+    lines, summary = [], []
+    for pkg in PACKAGES:
+        res = results(pkg)
+        if not res:
+            summary.append(f"{pkg}: not run")
+            continue
+        count = collections.Counter(res.values())
+        killed = count["killed"] + count["timeout"]
+        checked = sum(v for k, v in count.items() if k not in ("not checked", "no tests"))
+        score = 100.0 * killed / checked if checked else 0.0
+        summary.append(f"{pkg}: {score:.1f}% killed of {checked} checked ({len(res)} mutants: "
+                       + ", ".join(f"{k} {v}" for k, v in sorted(count.items())) + ")")
+        lines += [f"{name}: {status}" for name, status in sorted(res.items()) if status not in ("killed", "timeout")]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(summary + [""] + lines) + "\n")
+    return "\n".join(summary)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("packages", nargs="*", help=f"some of {', '.join(PACKAGES)} (default: all)")
+    ap.add_argument("--max-children", type=int, default=2)
+    ap.add_argument("--report", type=Path, default=REPO / "out" / "mutants.txt")
+    ap.add_argument("--report-only", action="store_true", help="only summarise the runs made so far")
+    args = ap.parse_args(argv)
+    unknown = [p for p in args.packages if p not in PACKAGES]
+    if unknown:
+        ap.error(f"unknown package(s) {', '.join(unknown)}: choose from {', '.join(PACKAGES)}")
+    if not args.report_only:
+        for pkg in args.packages or list(PACKAGES):
+            d = prepare(pkg)
+            print(f"== mutmut on {pkg} in {d}", flush=True)
+            subprocess.run([str(MUTMUT), "run", "--max-children", str(args.max_children)], cwd=d, check=False)
+    print(report(args.report))
+    print(f"report: {args.report}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,25 +1,20 @@
-"""``genmos demo`` (the ``make demo`` target's command, ``python -m genmos.cli demo``) with few
-simulations: it runs a real simulated search over gRPC, prints one line per step, a summary that
-agrees with the steps, the targets, and writes a real PNG picture."""
+"""``genmos demo`` (the ``make demo`` target's command, ``genmos.cli demo``, with its own
+in-process server) with few simulations: it runs a real simulated search over gRPC, prints one
+line per step, a summary that agrees with the steps, the targets, and writes a real PNG picture."""
 
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
-from pathlib import Path
 
 import matplotlib.image as mpimg
 
-REPO = Path(__file__).resolve().parents[2]
+from genmos.cli import main
 
 
-def test_demo_command_searches_and_draws(tmp_path):
+def test_demo_command_searches_and_draws(tmp_path, capsys):
     png = tmp_path / "demo.png"
-    out = subprocess.run([sys.executable, "-m", "genmos.cli", "demo", "--num-sims", "15", "--seed", "1",
-                          "--out", str(png)], cwd=REPO, capture_output=True, text=True, timeout=600, check=False)
-    assert out.returncode == 0, out.stderr[-3000:]
-    lines = out.stdout.splitlines()
+    assert main(["demo", "--num-sims", "15", "--seed", "1", "--out", str(png)]) == 0
+    lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("GenMOS demo: scene two-tables, POUCT planner, occupancy prior, seed 1, server ")
     steps = [ln for ln in lines if re.match(r"step +\d+ ", ln)]
     assert steps and [int(ln.split()[1]) for ln in steps] == list(range(1, len(steps) + 1))

@@ -9,7 +9,13 @@ a re-run tests only the functions changed since (mutmut's own bookkeeping). Afte
 package's results are summarised, and every mutant not killed is listed, in ``--report``.
 
     python scripts/mutants.py [octree planner convert] [--max-children N] [--report PATH]
+    python scripts/mutants.py planner --sample 300   # a seeded random sample of the mutants
     python scripts/mutants.py --report-only          # summarise the runs made so far
+
+``--sample N`` (after one run has generated the mutants) runs N mutants drawn at random (seed
+``--seed``) instead of all, for a score with a confidence interval when a full run does not fit
+(mutmut's own order, fastest tests first, would bias a partial run). The sample is written to
+``out/mutmut/<package>/sample.txt`` and the report scores it separately.
 """
 
 from __future__ import annotations
@@ -17,6 +23,9 @@ from __future__ import annotations
 import argparse
 import collections
 import filecmp
+import json
+import math
+import random
 import re
 import shutil
 import subprocess
@@ -85,6 +94,41 @@ def results(pkg: str) -> dict[str, str]:
     return dict(ln.strip().rsplit(": ", 1) for ln in out.splitlines() if ": " in ln)
 
 
+def mutant_names(pkg: str) -> list[str]:
+    """Every generated mutant of the package (empty before its first run)."""
+    names = []
+    for meta in sorted((WORK / pkg / "mutants").rglob("*.meta")):
+        names += json.loads(meta.read_text()).get("exit_code_by_key", {})
+    return sorted(names)
+
+
+def draw_sample(pkg: str, n: int, seed: int) -> list[str]:
+    names = mutant_names(pkg)
+    if not names:
+        raise SystemExit(f"{pkg}: no mutants generated yet; run it once without --sample")
+    pick = sorted(random.Random(seed).sample(names, min(n, len(names))))
+    (WORK / pkg / "sample.txt").write_text("\n".join(pick) + "\n")
+    return pick
+
+
+def _wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    if n == 0:
+        return 0.0, 1.0
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return c - h, c + h
+
+
+def _score(statuses) -> tuple[str, int, int]:
+    count = collections.Counter(statuses)
+    killed = count["killed"] + count["timeout"]
+    checked = sum(v for k, v in count.items() if k not in ("not checked", "no tests"))
+    detail = ", ".join(f"{k} {v}" for k, v in sorted(count.items()))
+    return detail, killed, checked
+
+
 def report(path: Path) -> str:
     """Write the per-package summary and every non-killed mutant to ``path``; return the summary."""
     lines, summary = [], []
@@ -93,12 +137,16 @@ def report(path: Path) -> str:
         if not res:
             summary.append(f"{pkg}: not run")
             continue
-        count = collections.Counter(res.values())
-        killed = count["killed"] + count["timeout"]
-        checked = sum(v for k, v in count.items() if k not in ("not checked", "no tests"))
+        detail, killed, checked = _score(res.values())
         score = 100.0 * killed / checked if checked else 0.0
-        summary.append(f"{pkg}: {score:.1f}% killed of {checked} checked ({len(res)} mutants: "
-                       + ", ".join(f"{k} {v}" for k, v in sorted(count.items())) + ")")
+        summary.append(f"{pkg}: {score:.1f}% killed of {checked} checked ({len(res)} mutants: {detail})")
+        sample_file = WORK / pkg / "sample.txt"
+        if sample_file.exists():
+            sample = sample_file.read_text().split()
+            detail, killed, checked = _score(res.get(m, "not checked") for m in sample)
+            lo, hi = _wilson(killed, checked)
+            summary.append(f"  random sample of {len(sample)}: {100.0 * killed / max(checked, 1):.1f}% killed of "
+                           f"{checked} checked (95% interval {100 * lo:.1f}-{100 * hi:.1f}%; {detail})")
         lines += [f"{name}: {status}" for name, status in sorted(res.items()) if status not in ("killed", "timeout")]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(summary + [""] + lines) + "\n")
@@ -111,6 +159,8 @@ def main(argv=None) -> int:
     ap.add_argument("--max-children", type=int, default=2)
     ap.add_argument("--report", type=Path, default=REPO / "out" / "mutants.txt")
     ap.add_argument("--report-only", action="store_true", help="only summarise the runs made so far")
+    ap.add_argument("--sample", type=int, default=None, help="run this many randomly drawn mutants per package")
+    ap.add_argument("--seed", type=int, default=0, help="seed of --sample")
     args = ap.parse_args(argv)
     unknown = [p for p in args.packages if p not in PACKAGES]
     if unknown:
@@ -119,7 +169,9 @@ def main(argv=None) -> int:
         for pkg in args.packages or list(PACKAGES):
             d = prepare(pkg)
             print(f"== mutmut on {pkg} in {d}", flush=True)
-            subprocess.run([str(MUTMUT), "run", "--max-children", str(args.max_children)], cwd=d, check=False)
+            names = draw_sample(pkg, args.sample, args.seed) if args.sample else []
+            subprocess.run([str(MUTMUT), "run", "--max-children", str(args.max_children), *names], cwd=d,
+                           check=False)
     print(report(args.report))
     print(f"report: {args.report}")
     return 0

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy import ndimage
+from scipy.spatial.transform import Rotation
 
 from genmos.config import BoxesPrior, GroundtruthPrior, OccupancyPrior, UniformPrior
 from genmos.errors import InvalidInputError, InvalidKeyError
@@ -112,3 +113,61 @@ def test_make_belief_explicit_priors(region):
     assert box[3, 4, 5] == pytest.approx(7.0 / (mask.sum() + 6.0))
     with pytest.raises(InvalidInputError, match=r"^unknown prior type int$"):
         make_belief(region, 3, occ)
+
+
+def _overlap_lp(vox_center, box_center, A, half) -> float:
+    """Largest margin t with a point x inside the voxel shrunk by t and the box shrunk by t (linear
+    programming, scipy): > 0 iff the two solids share volume, 0 when they only touch."""
+    from scipy.optimize import linprog
+
+    rows, rhs = [], []
+    for e in range(3):  # |x_e - v_e| + t <= 0.5
+        for sgn in (1.0, -1.0):
+            r = np.zeros(4)
+            r[e], r[3] = sgn, 1.0
+            rows.append(r)
+            rhs.append(0.5 + sgn * vox_center[e])
+    for i in range(3):  # |a_i . (x - c)| + t <= half_i
+        for sgn in (1.0, -1.0):
+            r = np.zeros(4)
+            r[:3], r[3] = sgn * A[:, i], 1.0
+            rows.append(r)
+            rhs.append(half[i] + sgn * A[:, i] @ box_center)
+    res = linprog(c=[0, 0, 0, -1.0], A_ub=np.array(rows), b_ub=np.array(rhs), bounds=[(None, None)] * 3 + [(None, 1.0)])
+    return -res.fun if res.status == 0 else -1.0
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_box_overlap_against_linear_programming(region, seed):
+    """The separating-axis test of ``box_overlap`` against an LP per voxel (rotated region-free boxes
+    of random size and orientation); voxels whose LP margin is within 1e-6 of 0 are skipped."""
+    from genmos.octree.observation import Detection, box_overlap
+
+    rng = np.random.default_rng(seed)
+    q = Rotation.random(random_state=seed).as_quat()
+    size = rng.uniform(0.05, 0.45, 3)
+    center = region.grid_to_world(np.array([[8, 8, 8]]))[0] + rng.uniform(-0.05, 0.05, 3)
+    det = Detection("cup", box_center=tuple(center), box_quat=tuple(q), box_size=tuple(size))
+    keys = np.argwhere(np.ones((S, S, S), dtype=bool))
+    near = keys[(np.abs(keys - 8) <= 4).all(axis=1)]
+    near = near[rng.choice(len(near), 150, replace=False)]
+    got = box_overlap(region, near, det)
+    A = region.R.T @ Rotation.from_quat(q).as_matrix()
+    c = region.world_to_grid_coords(center[None])[0]
+    margins = np.array([_overlap_lp(k + 0.5, c, A, size / 2.0 / RES) for k in near])
+    sure = np.abs(margins) > 1e-6
+    assert sure.sum() > 0.9 * len(near) and got[sure].any() and (~got[sure]).any()
+    np.testing.assert_array_equal(got[sure], margins[sure] > 0)
+    assert box_overlap(region, np.zeros((0, 3), dtype=np.int64), det).shape == (0,)
+
+
+def test_box_overlap_touching_faces_do_not_overlap(region):
+    """An axis-aligned box covering exactly cells 4..5 in x (faces on cell boundaries) labels those
+    cells and not their face neighbours 3 and 6."""
+    from genmos.octree.observation import Detection, box_overlap
+
+    lo = region.grid_coords_to_world(np.array([[4.0, 4.0, 4.0]]))[0]
+    hi = region.grid_coords_to_world(np.array([[6.0, 5.0, 5.0]]))[0]
+    det = Detection("cup", box_center=tuple((lo + hi) / 2), box_size=tuple(np.abs(hi - lo)))
+    keys = np.array([[3, 4, 4], [4, 4, 4], [5, 4, 4], [6, 4, 4], [4, 3, 4], [4, 5, 4], [4, 4, 5]])
+    assert box_overlap(region, keys, det).tolist() == [False, True, True, False, False, False, False]

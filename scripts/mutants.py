@@ -48,11 +48,12 @@ COPIED = ["genmos", "tests", "scenes", "pyproject.toml"]
 
 
 def _sync(src: Path, dst: Path) -> None:
-    """Make ``dst`` a copy of ``src`` (files rewritten only when their content differs)."""
+    """Make ``dst`` a copy of ``src`` (files rewritten only when their content differs, with a new
+    modification time: mutmut regenerates the mutants of a source newer than them)."""
     if src.is_file():
         if not dst.exists() or not filecmp.cmp(src, dst, shallow=False):
             dst.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(src, dst)
+            shutil.copyfile(src, dst)
         return
     dst.mkdir(parents=True, exist_ok=True)
     keep = set()

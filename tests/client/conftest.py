@@ -1,17 +1,13 @@
-"""A real loopback server for the client tests."""
+"""The shared loopback server (tests/conftest.py) for the client tests."""
 
 from __future__ import annotations
 
 import pytest
 
-from genmos.server.app import ServerSettings, create_server
-
 
 @pytest.fixture(scope="session")
-def server():
-    srv, port = create_server(ServerSettings(port=0, max_workers=8))
-    yield srv, port
-    srv.stop(0)
+def server(loopback_server):
+    return loopback_server
 
 
 @pytest.fixture()

@@ -122,7 +122,8 @@ def test_detection_from_proto_fields():
 
 
 @pytest.mark.parametrize("det, exc, message", [
-    (_det(label="mug", score=0.5), E.UnknownObjectError, r"^d\.label 'mug' is not a configured object \(known: "),
+    (_det(label="mug", score=0.5), E.UnknownObjectError,
+     r"^d\.label 'mug' is not a configured object \(known: \"\['book', 'cup'\]\"\)$"),
     (_det(label="", score=0.5), E.InvalidInputError, r"^d\.label must be"),
     (_det(label="cup", score=1.01), E.InvalidInputError, r"^d\.score must be in \[0, 1\], got 1\.01"),
     (_det(label="cup", score=-0.01), E.InvalidInputError, r"^d\.score must be in"),

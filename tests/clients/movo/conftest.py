@@ -6,8 +6,6 @@ import pytest
 import yaml
 from movo_fake import FakeRosbridge
 
-from genmos.server.app import ServerSettings, create_server
-
 AGENT_YAML = """
 search_region: {octree_size: 16, res: 0.2, region_size: [3.2, 3.2, 1.6], center: [1.4, 0.0, 0.8]}
 objects: [{id: cat, size: 0.2}]
@@ -27,10 +25,8 @@ MOVO_SECTION = {
 
 
 @pytest.fixture(scope="session")
-def genmos_server():
-    srv, port = create_server(ServerSettings(port=0, max_workers=8))
-    yield srv, port
-    srv.stop(0)
+def genmos_server(loopback_server):
+    return loopback_server
 
 
 @pytest.fixture()

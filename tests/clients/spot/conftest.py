@@ -5,14 +5,11 @@ from __future__ import annotations
 import pytest
 from fake_spot import PASSWORD, USER, FakeSpot
 
-from genmos.server.app import ServerSettings, create_server
-
 
 @pytest.fixture(scope="session")
-def genmos_server():
-    srv, port = create_server(ServerSettings(port=0, max_workers=8))
-    yield f"127.0.0.1:{port}", srv
-    srv.stop(0)
+def genmos_server(loopback_server):
+    srv, port = loopback_server
+    return f"127.0.0.1:{port}", srv
 
 
 @pytest.fixture()

@@ -5,8 +5,6 @@ from __future__ import annotations
 import pytest
 from ur5e_helpers import FakeViam
 
-from genmos.server.app import ServerSettings, create_server
-
 
 @pytest.fixture()
 def fake_viam(tmp_path):
@@ -23,8 +21,6 @@ def fake_viam(tmp_path):
         f.close()
 
 
-@pytest.fixture(scope="module")
-def genmos_server():
-    srv, port = create_server(ServerSettings(port=0, max_workers=8))
-    yield f"127.0.0.1:{port}"
-    srv.stop(0)
+@pytest.fixture(scope="session")
+def genmos_server(loopback_server):
+    return f"127.0.0.1:{loopback_server[1]}"

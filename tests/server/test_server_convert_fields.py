@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import struct
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -136,6 +137,8 @@ def test_detection_from_proto_fields():
      E.InvalidInputError, r"^d\.box\.size entries must be > 0, got \[1\.0, 0\.0, 1\.0\]"),
     (_det(label="cup", score=0.5, box=geometry_pb2.Box3D(center=_pose(0, 0, 0, 0, 0, 0, 1), size=V(x=1, y=1, z=-1))),
      E.InvalidInputError, r"^d\.box\.size entries must be > 0"),
+    (_det(label="cup", score=0.5, box=geometry_pb2.Box3D(center=_pose(0, 0, 0, 0, 0, 0, 1), size=V(x=1, y=math.nan, z=1))),
+     E.InvalidInputError, r"^d\.box\.size has a NaN or infinite component"),
     (_det(label="cup", score=0.5, box=geometry_pb2.Box3D(center=_pose(0, 0, 0, 0, 0, 0, 3), size=V(x=1, y=1, z=1))),
      E.InvalidPoseError, r"^d\.box\.center\.orientation is not a unit"),
 ])
@@ -202,3 +205,7 @@ def test_action_to_proto_move_and_find():
     assert list(a.find.object_ids) == ["cup", "book"]
     (loc,) = a.find.locations
     assert loc.object_id == "book" and (loc.position.x, loc.position.y, loc.position.z) == (0.5, -0.25, 1.0)
+    # duck-typed: a Find without locations_world has none
+
+    a = C.action_to_proto("a-3", SimpleNamespace(object_ids=["cup"]))
+    assert list(a.find.object_ids) == ["cup"] and len(a.find.locations) == 0

@@ -81,6 +81,9 @@ def prepare(pkg: str) -> Path:
     text = re.sub(r"^only_mutate = .*$", f"only_mutate = {_toml_list(only)}", text, flags=re.MULTILINE)
     text = re.sub(r"^pytest_add_cli_args_test_selection = .*$",
                   f"pytest_add_cli_args_test_selection = {_toml_list(tests)}", text, flags=re.MULTILINE)
+    # every line is mutated: a mutant on a line no test runs counts as surviving (and no coverage
+    # pass of the tests is needed before each run)
+    text = re.sub(r"^mutate_only_covered_lines = .*$", "mutate_only_covered_lines = false", text, flags=re.MULTILINE)
     (d / "pyproject.toml").write_text(text)
     return d
 

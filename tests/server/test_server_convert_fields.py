@@ -87,6 +87,11 @@ def test_cloud_from_proto_refusals(cloud, message):
         C.cloud_from_proto(cloud, "c")
 
 
+def test_cloud_from_proto_names_the_field_cloud_by_default():
+    with pytest.raises(E.InvalidPointCloudError, match=r"^cloud is empty \(num_points = 0\)$"):
+        C.cloud_from_proto(_cloud([]))
+
+
 def test_cloud_and_voxels_and_arrays_to_proto_bytes():
     pts = np.array([[1.0, -2.0, 0.5], [3.25, 0.0, -7.0]], dtype=np.float64)
     c = C.cloud_to_proto(pts)
@@ -186,7 +191,8 @@ def test_planner_overrides_every_field():
     with pytest.raises(E.InvalidInputError, match=r"^type 9 is not a planner"):
         C.planner_overrides_from_proto(agent_pb2.CreatePlannerRequest(robot_id="r", type=9))
     for rp in (0, 5):
-        with pytest.raises(E.InvalidInputError, match=r"^rollout_policy must be"):
+        with pytest.raises(E.InvalidInputError,
+                           match=r"^rollout_policy must be ROLLOUT_POLICY_HEURISTIC or ROLLOUT_POLICY_RANDOM$"):
             C.planner_overrides_from_proto(agent_pb2.CreatePlannerRequest(robot_id="r", rollout_policy=rp))
 
 

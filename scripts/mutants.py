@@ -165,13 +165,15 @@ def main(argv=None) -> int:
     ap.add_argument("--report-only", action="store_true", help="only summarise the runs made so far")
     ap.add_argument("--sample", type=int, default=None, help="run this many randomly drawn mutants per package")
     ap.add_argument("--seed", type=int, default=0, help="seed of --sample")
+    ap.add_argument("--keep-copy", action="store_true",
+                    help="run on the package's copy as it is (do not bring in the current sources and tests)")
     args = ap.parse_args(argv)
     unknown = [p for p in args.packages if p not in PACKAGES]
     if unknown:
         ap.error(f"unknown package(s) {', '.join(unknown)}: choose from {', '.join(PACKAGES)}")
     if not args.report_only:
         for pkg in args.packages or list(PACKAGES):
-            d = prepare(pkg)
+            d = WORK / pkg if args.keep_copy else prepare(pkg)
             print(f"== mutmut on {pkg} in {d}", flush=True)
             names = draw_sample(pkg, args.sample, args.seed) if args.sample else []
             subprocess.run([str(MUTMUT), "run", "--max-children", str(args.max_children), *names], cwd=d,

@@ -171,3 +171,23 @@ def test_box_overlap_touching_faces_do_not_overlap(region):
     det = Detection("cup", box_center=tuple((lo + hi) / 2), box_size=tuple(np.abs(hi - lo)))
     keys = np.array([[3, 4, 4], [4, 4, 4], [5, 4, 4], [6, 4, 4], [4, 3, 4], [4, 5, 4], [4, 4, 5]])
     assert box_overlap(region, keys, det).tolist() == [False, True, True, False, False, False, False]
+
+
+def test_groundtruth_prior_refusals_name_the_position(region):
+    from genmos.octree.priors import groundtruth_prior
+
+    with pytest.raises(InvalidInputError, match=r"^groundtruth position must be 3 finite numbers, got \[0, 0\]$"):
+        groundtruth_prior(region, [0, 0])
+    with pytest.raises(InvalidInputError,
+                       match=r"^groundtruth position \[5\.0, 0\.0, 0\.8\] is outside the search region$"):
+        groundtruth_prior(region, [5.0, 0.0, 0.8])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_unique_is_numpys_sorted_unique(seed):
+    from genmos.octree.belief import _unique
+
+    x = np.random.default_rng(seed).integers(0, 6, size=40)
+    np.testing.assert_array_equal(_unique(x), np.unique(x))
+    np.testing.assert_array_equal(_unique(np.array([3, 3, 3])), [3])
+    assert _unique(np.zeros(0, dtype=np.int64)).shape == (0,)

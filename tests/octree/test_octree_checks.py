@@ -212,3 +212,13 @@ def test_detection_validate_refusals(det, exc, match):
 def test_detection_validate_accepts(det):
     det.validate()
     assert det.has_box == (det.box_center is not None)
+
+
+def test_values_is_a_read_only_view_of_the_ground_level_by_default():
+    b = OctreeBelief(4, values=np.arange(64, dtype=float).reshape(4, 4, 4) + 1.0)
+    v = b.values()
+    assert v.shape == (4, 4, 4) and v[3, 3, 3] == b.values(0)[3, 3, 3]
+    assert b.values(1).shape == (2, 2, 2) and b.values(2).shape == (1, 1, 1)
+    with pytest.raises(ValueError):
+        v[0, 0, 0] = 5.0
+    assert b.prob_grid(0)[0, 0, 0] == pytest.approx(1.0 / b.values(2)[0, 0, 0])

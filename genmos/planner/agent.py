@@ -595,9 +595,16 @@ class SearchAgent:
         f = dirs[n > 1e-9] / n[n > 1e-9, None]
         if f.shape[0] == 0:
             return []
-        views = [View.toward(*map(float, d), up_dir) for d in f]
-        left = np.array([(v.lx, v.ly, v.lz) for v in views])
-        up = np.array([(v.ux, v.uy, v.uz) for v in views])
+        a = np.asarray(up_dir, dtype=float)
+        left = np.cross(a, f)  # up x forward, as View.toward
+        h = np.linalg.norm(left, axis=1)
+        along = h <= 1e-9
+        if along.any():  # looking along up: grid +y (else +x) made orthogonal to forward
+            g = np.where(np.abs(f[along, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
+            left[along] = g - (g * f[along]).sum(axis=1, keepdims=True) * f[along]
+            h[along] = np.linalg.norm(left[along], axis=1)
+        left /= h[:, None]
+        up = np.cross(f, left)
         x = rel @ f.T  # (B, D)
         y = rel @ left.T
         z = rel @ up.T

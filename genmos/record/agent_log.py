@@ -62,8 +62,11 @@ def top_cells(values: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     flat = values.ravel()
     total = float(flat.sum())
     nz = np.flatnonzero(flat)
-    if k < nz.size:
-        nz = nz[np.argpartition(-flat[nz], k - 1)[:k]]
+    if k < nz.size:  # all above the k-th largest value, then the lowest-index cells equal to it
+        v = flat[nz]
+        kth = -np.partition(-v, k - 1)[k - 1] if k > 0 else np.inf
+        above = nz[v > kth]
+        nz = np.concatenate([above, nz[v == kth][: max(k - above.size, 0)]])
     lin = nz[np.lexsort((nz, -flat[nz]))]
     keys = np.stack(np.unravel_index(lin, values.shape), axis=1)
     return keys, flat[lin] / total

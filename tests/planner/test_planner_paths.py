@@ -107,9 +107,9 @@ def test_robot_inside_the_grown_obstacle_leaves_through_the_nearest_free_cell():
 
 
 # --- the agent uses the path map --------------------------------------------------------------
-from planner_helpers import make_agent, two_tables_config  # noqa: E402
+from planner_helpers import make_agent, two_tables_config
 
-from genmos.config import PlannerConfig  # noqa: E402
+from genmos.config import PlannerConfig
 
 _TABLE_TOPS = [((-1.2, -1.2, 0.65), (-0.4, -0.3, 0.75)), ((0.4, 0.3, 0.65), (1.2, 1.2, 0.75))]
 

@@ -276,7 +276,8 @@ def run(args) -> int:
     tasks = [{"scene_path": str(path), "scene_file": path.name, "planner": p, "seed": s, "trial": k,
               "prior": args.prior, "params": params, "max_steps": args.max_steps, "settings": settings,
               "server": args.server, "clock": clock}
-             for path, _ in scenes for p in planners for k, s in enumerate(seeds)]
+             for k, s in enumerate(seeds) for path, _ in scenes for p in planners]  # seed-major: a run cut
+    # short (or resumed with more --trials) has the same seeds on every scene and planner
     done: dict[tuple, dict] = {}
     if args.resume and args.json_out.exists():
         for line in args.json_out.read_text().splitlines():

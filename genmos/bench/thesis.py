@@ -198,8 +198,8 @@ def _from_json(args) -> int:
         tables.append(markdown_table(name, [(k, lab, rows.get(k, [])) for k, lab, *_ in ROWS], note,
                                      _limit(placement)))
     n = max(len(v) for rows in by_scene.values() for v in rows.values())
-    clocks = {r.get("clock", "wall") for rows in by_scene.values() for v in rows.values() for r in v}
-    args.clock = clocks.pop() if len(clocks) == 1 else "wall"  # how the records' times were counted
+    clocks = {r["clock"] for rows in by_scene.values() for v in rows.values() for r in v if "clock" in r}
+    args.clock = clocks.pop() if len(clocks) == 1 else None  # how the records' times were counted (None: wall)
     args.json_out = args.from_json
     return _finish(args, tables, n, seeds=sorted({r["seed"] for rows in by_scene.values()
                                                   for v in rows.values() for r in v}))

@@ -126,7 +126,9 @@ def test_ctrl_c_mid_move_stops_the_robot_and_exits_130(fake, config_file, server
     fake.hang_base_goals = True  # the first base goal never ends: the client waits in move_to
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([str(SCRIPT), "--config", config_file(), "--rosbridge", fake.url, "--server",
-                             server_address], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                             server_address], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            # Ctrl-C as at a terminal, even when pytest runs where SIGINT is ignored (`cmd &`)
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 60
         while not fake.goals["/movo_move_base"] and time.monotonic() < deadline:

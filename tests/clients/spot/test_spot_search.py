@@ -171,7 +171,9 @@ def test_ctrl_c_stops_the_robot_returns_the_lease_and_exits_130(tmp_path, fake, 
     server, _ = genmos_server
     env = {k: v for k, v in os.environ.items() if not k.startswith("BOSDYN_")} | spot_env
     proc = subprocess.Popen([SCRIPT, *_argv(_config(tmp_path, fake), server, "--max-steps", "100")],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            # Ctrl-C as at a terminal, even when pytest runs where SIGINT is ignored (`cmd &`)
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 90
         while "arm" not in fake.state.commands and proc.poll() is None and time.monotonic() < deadline:

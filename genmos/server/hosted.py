@@ -30,6 +30,43 @@ class AgentStatus(NamedTuple):
     object_ids: tuple[str, ...]
 
 
+class RemoteAgent:
+    """Base of the handles on an agent in another process (a worker, a Ray actor): ``LocalAgent``'s
+    operations sent as ``_call(op, *args)``, the agent's status read from the copy of the last reply
+    (``status``: AgentStatus). Subclasses define ``_call``, ``plan`` and ``close``."""
+
+    status: AgentStatus
+
+    done = property(lambda self: self.status.done)
+    has_planner = property(lambda self: self.status.has_planner)
+    found = property(lambda self: self.status.found)
+    object_ids = property(lambda self: self.status.object_ids)
+
+    def _call(self, op: str, *args):
+        raise NotImplementedError
+
+    def region_update(self, cloud, pose):
+        return self._call("region_update", cloud, pose)
+
+    def set_planner(self, planner_config) -> None:
+        self._call("set_planner", planner_config)
+
+    def observe(self, pose, detections, found, planned, aborted, fov: bool):
+        return self._call("observe", pose, detections, found, planned, aborted, fov)
+
+    def belief_voxels(self, ids, top_k, threshold, level, max_voxels):
+        return self._call("belief_voxels", ids, top_k, threshold, level, max_voxels)
+
+    def robot_state(self):
+        return self._call("robot_state")
+
+    def snapshot(self, planned=None):
+        return self._call("snapshot", planned)
+
+    def probe(self):
+        return self._call("probe")
+
+
 def make_agent(config, cloud, pose):
     """A new core agent for ``config`` from its first cloud and camera pose: a HierarchicalAgent
     for hierarchical search (``config.is_hierarchical``), else a SearchAgent."""

@@ -17,7 +17,7 @@ import threading
 
 from genmos.server.backends import DEFAULT_AGENT_WORKERS, AgentHost
 from genmos.server.errors import WorkerLostError
-from genmos.server.hosted import AgentStatus
+from genmos.server.hosted import AgentStatus, RemoteAgent
 from genmos.server.worker import recv, send
 
 log = logging.getLogger("genmos.server")
@@ -141,7 +141,7 @@ class _Proc:
             self.process.join(2.0)
 
 
-class WorkerAgent:
+class WorkerAgent(RemoteAgent):
     """Handle on an agent in a worker process: LocalAgent's operations as requests (module doc)."""
 
     def __init__(self, host: ProcessHost, proc: _Proc, robot_id: str, status: AgentStatus):
@@ -160,51 +160,14 @@ class WorkerAgent:
     def pid(self) -> int:
         return self.proc.pid
 
-    @property
-    def done(self) -> bool:
-        return self.status.done
-
-    @property
-    def has_planner(self) -> bool:
-        return self.status.has_planner
-
-    @property
-    def found(self) -> tuple[str, ...]:
-        return self.status.found
-
-    @property
-    def object_ids(self) -> tuple[str, ...]:
-        return self.status.object_ids
-
     def _call(self, op: str, *args, cancel=None):
         result, status = self.proc.call(op, self.robot_id, args, cancel)
         if status is not None:
             self.status = status
         return result
 
-    def region_update(self, cloud, pose):
-        return self._call("region_update", cloud, pose)
-
-    def set_planner(self, planner_config) -> None:
-        self._call("set_planner", planner_config)
-
-    def observe(self, pose, detections, found, planned, aborted, fov: bool):
-        return self._call("observe", pose, detections, found, planned, aborted, fov)
-
     def plan(self, cancel=None):
         return self._call("plan", cancel=cancel)
-
-    def belief_voxels(self, ids, top_k, threshold, level, max_voxels):
-        return self._call("belief_voxels", ids, top_k, threshold, level, max_voxels)
-
-    def robot_state(self):
-        return self._call("robot_state")
-
-    def snapshot(self, planned=None):
-        return self._call("snapshot", planned)
-
-    def probe(self):
-        return self._call("probe")
 
     def close(self) -> None:
         self.host._release(self.proc, self.robot_id)

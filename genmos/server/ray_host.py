@@ -23,7 +23,7 @@ import threading
 
 from genmos.server.backends import AgentHost
 from genmos.server.errors import WorkerLostError
-from genmos.server.hosted import AgentStatus, LocalAgent
+from genmos.server.hosted import AgentStatus, LocalAgent, RemoteAgent
 
 log = logging.getLogger("genmos.server")
 
@@ -92,18 +92,13 @@ def _actor_class():
     return _ACTOR
 
 
-class RayAgent:
+class RayAgent(RemoteAgent):
     """Handle on an agent held by a Ray actor (same operations as ``LocalAgent``)."""
 
     def __init__(self, host: RayHost, robot_id: str, actor, status: AgentStatus):
         self.host, self.robot_id, self.actor, self.status = host, robot_id, actor, status
         self.lost = False
         self.lost_reason = ""
-
-    done = property(lambda self: self.status.done)
-    has_planner = property(lambda self: self.status.has_planner)
-    found = property(lambda self: self.status.found)
-    object_ids = property(lambda self: self.status.object_ids)
 
     def _get(self, ref, cancel=None):
         import ray
@@ -131,31 +126,10 @@ class RayAgent:
             raise WorkerLostError(self.lost_reason)
         return self._get(self.actor.call.remote(op, args))
 
-    def region_update(self, cloud, pose):
-        return self._call("region_update", cloud, pose)
-
-    def set_planner(self, planner_config) -> None:
-        self._call("set_planner", planner_config)
-
-    def observe(self, pose, detections, found, planned, aborted, fov: bool):
-        return self._call("observe", pose, detections, found, planned, aborted, fov)
-
     def plan(self, cancel=None):
         if self.lost:
             raise WorkerLostError(self.lost_reason)
         return self._get(self.actor.plan.remote(), cancel)
-
-    def belief_voxels(self, ids, top_k, threshold, level, max_voxels):
-        return self._call("belief_voxels", ids, top_k, threshold, level, max_voxels)
-
-    def robot_state(self):
-        return self._call("robot_state")
-
-    def snapshot(self, planned=None):
-        return self._call("snapshot", planned)
-
-    def probe(self):
-        return self._call("probe")
 
     def close(self) -> None:
         self.host._release(self)

@@ -125,10 +125,14 @@ def test_bad_settings_exit_2_and_leave_nothing_on_the_server(config_file, server
 def test_ctrl_c_mid_move_stops_the_robot_and_exits_130(fake, config_file, server_address):
     fake.hang_base_goals = True  # the first base goal never ends: the client waits in move_to
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([str(SCRIPT), "--config", config_file(), "--rosbridge", fake.url, "--server",
-                             server_address], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-                            # Ctrl-C as at a terminal, even when pytest runs where SIGINT is ignored (`cmd &`)
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    # the child takes Ctrl-C as at a terminal even when pytest runs where SIGINT is ignored (`cmd &`):
+    # an ignored SIGINT is inherited through exec, a handler is not
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        proc = subprocess.Popen([str(SCRIPT), "--config", config_file(), "--rosbridge", fake.url, "--server",
+                                 server_address], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     try:
         deadline = time.monotonic() + 60
         while not fake.goals["/movo_move_base"] and time.monotonic() < deadline:

@@ -170,10 +170,14 @@ def test_ctrl_c_stops_the_robot_returns_the_lease_and_exits_130(tmp_path, fake, 
     fake.state.world.label = "not_a_target"  # nothing is ever detected: the search runs on
     server, _ = genmos_server
     env = {k: v for k, v in os.environ.items() if not k.startswith("BOSDYN_")} | spot_env
-    proc = subprocess.Popen([SCRIPT, *_argv(_config(tmp_path, fake), server, "--max-steps", "100")],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            # Ctrl-C as at a terminal, even when pytest runs where SIGINT is ignored (`cmd &`)
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    # the child takes Ctrl-C as at a terminal even when pytest runs where SIGINT is ignored (`cmd &`):
+    # an ignored SIGINT is inherited through exec, a handler is not
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        proc = subprocess.Popen([SCRIPT, *_argv(_config(tmp_path, fake), server, "--max-steps", "100")],
+                                env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     try:
         deadline = time.monotonic() + 90
         while "arm" not in fake.state.commands and proc.poll() is None and time.monotonic() < deadline:

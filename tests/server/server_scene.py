@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import os
+import re
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -87,3 +92,19 @@ def wait_until(pred, timeout: float = 20.0) -> bool:
             return True
         time.sleep(0.02)
     return False
+
+
+def start_serve(*flags: str) -> tuple[subprocess.Popen, int]:
+    """``genmos serve --port 0 *flags`` in a subprocess (stderr piped, text) and the port it logged
+    listening on; the caller stops or kills the process."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "genmos.cli", "serve", "--port", "0", *flags],
+        cwd=Path(__file__).resolve().parents[2], stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    for line in proc.stderr:
+        m = re.search(r"listening on 127\.0\.0\.1:(\d+)", line)
+        if m:
+            return proc, int(m.group(1))
+    proc.kill()
+    raise AssertionError(f"genmos serve {' '.join(flags)} exited without listening (code {proc.wait()})")

@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
-import os
-import re
 import signal
-import subprocess
-import sys
 import threading
-from pathlib import Path
 
 import grpc
 import pytest
-from server_scene import SMALL_YAML, START, assert_same, scene_cloud, snapshot, wait_until
+from server_scene import (
+    SMALL_YAML,
+    START,
+    assert_same,
+    scene_cloud,
+    snapshot,
+    start_serve,
+    wait_until,
+)
 
 from genmos.client import errors as CE
 from genmos.client.client import GenMOSClient
@@ -163,19 +166,8 @@ def test_stop_gives_in_flight_calls_unavailable():
 
 
 def test_sigterm_in_flight_plan_gets_unavailable():
-    root = Path(__file__).resolve().parents[2]
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "genmos.cli", "serve", "--port", "0", "--log-level", "DEBUG", "--grace", "5"],
-        cwd=root, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
+    proc, port = start_serve("--log-level", "DEBUG", "--grace", "5")
     try:
-        port = None
-        for line in proc.stderr:
-            m = re.search(r"listening on 127\.0\.0\.1:(\d+)", line)
-            if m:
-                port = int(m.group(1))
-                break
-        assert port
         c = GenMOSClient(f"127.0.0.1:{port}", timeout=30, retries=0)
         c.create_agent("sig", LONG_PLAN_YAML)
         c.update_search_region("sig", scene_cloud(), START)

@@ -2,13 +2,9 @@
 
 from __future__ import annotations
 
-import os
 import re
 import signal
-import subprocess
-import sys
 import threading
-from pathlib import Path
 
 import grpc
 import pytest
@@ -16,7 +12,7 @@ from grpc_health.v1 import health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha.proto_reflection_descriptor_database import (
     ProtoReflectionDescriptorDatabase,
 )
-from server_scene import SMALL_YAML, START, scene_cloud, wait_until
+from server_scene import SMALL_YAML, START, scene_cloud, start_serve, wait_until
 
 from genmos.client.client import GenMOSClient
 from genmos.client.errors import NotFoundError, ResourceExhaustedError, UnavailableError
@@ -155,19 +151,8 @@ def test_stop_ends_streams_unavailable_and_refuses_calls():
 
 @pytest.mark.parametrize("sig", [signal.SIGINT])  # SIGTERM: test_server_deadlines.py (with a plan in flight)
 def test_genmos_serve_stops_gracefully_on_signal(sig):
-    root = Path(__file__).resolve().parents[2]
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "genmos.cli", "serve", "--port", "0"],
-        cwd=root, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
+    proc, port = start_serve()
     try:
-        port = None
-        for line in proc.stderr:
-            m = re.search(r"listening on 127\.0\.0\.1:(\d+)", line)
-            if m:
-                port = int(m.group(1))
-                break
-        assert port
         with GenMOSClient(f"127.0.0.1:{port}", timeout=5) as c:
             c.create_agent("sig", SMALL_YAML)
             with pytest.raises(NotFoundError):

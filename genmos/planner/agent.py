@@ -146,7 +146,28 @@ def look_pose(position_world, target_world) -> np.ndarray:
     return np.concatenate([p, Rotation.from_matrix(v.matrix()).as_quat()])
 
 
-class SearchAgent:
+class AgentSurface:
+    """The read-only surface every agent shows the server: its object ids (``_ids``, config order),
+    the found ones (``_found``), whether all are, and the camera pose (``_pose``, world)."""
+
+    @property
+    def object_ids(self) -> list[str]:
+        return list(self._ids)
+
+    @property
+    def found(self) -> list[str]:
+        return [oid for oid in self._ids if oid in self._found]
+
+    @property
+    def done(self) -> bool:
+        return len(self._found) == len(self._ids)
+
+    @property
+    def camera_pose7(self) -> np.ndarray:
+        return self._pose.copy()
+
+
+class SearchAgent(AgentSurface):
     """One robot's search (see the module doc and docs/architecture.md).
 
     Raises InvalidConfigError / InvalidPointCloudError / InvalidPoseError /
@@ -212,26 +233,10 @@ class SearchAgent:
         self._views_for: set[int] = set()  # nodes whose look directions were chosen for this plan
         self._resample_graph()
 
-    # --- properties ------------------------------------------------------------
-    @property
-    def object_ids(self) -> list[str]:
-        return list(self._ids)
-
-    @property
-    def found(self) -> list[str]:
-        return [oid for oid in self._ids if oid in self._found]
-
-    @property
-    def done(self) -> bool:
-        return len(self._found) == len(self._ids)
-
+    # --- properties (and AgentSurface's) ------------------------------------------
     @property
     def has_planner(self) -> bool:
         return self.planner is not None
-
-    @property
-    def camera_pose7(self) -> np.ndarray:
-        return self._pose.copy()
 
     @property
     def found_mask(self) -> int:

@@ -51,6 +51,7 @@ from genmos.octree.belief import OctreeBelief
 from genmos.octree.camera import FrustumCamera
 from genmos.octree.observation import Detection, build_observations
 from genmos.planner.agent import (
+    AgentSurface,
     BeliefVoxels,
     ObservationSummary,
     PlannedFind,
@@ -83,7 +84,7 @@ def _is_global(planned) -> bool:
     return isinstance(planned, PlannedStay) or isinstance(getattr(planned, "action", None), GAction)
 
 
-class HierarchicalAgent:
+class HierarchicalAgent(AgentSurface):
     """One robot's hierarchical search (module doc). Raises the typed errors of ``genmos.errors``
     before building or changing anything."""
 
@@ -140,24 +141,8 @@ class HierarchicalAgent:
 
     # --- properties (SearchAgent's surface) -------------------------------------------
     @property
-    def object_ids(self) -> list[str]:
-        return list(self._ids)
-
-    @property
-    def found(self) -> list[str]:
-        return [oid for oid in self._ids if oid in self._found]
-
-    @property
-    def done(self) -> bool:
-        return len(self._found) == len(self._ids)
-
-    @property
     def has_planner(self) -> bool:
         return self._planner_config is not None
-
-    @property
-    def camera_pose7(self) -> np.ndarray:
-        return self._pose.copy()
 
     @property
     def phase(self) -> str:

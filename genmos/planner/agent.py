@@ -537,10 +537,8 @@ class SearchAgent(AgentSurface):
         pos = self.graph.positions_world[n]
         quat = Rotation.from_matrix(self.region.R @ view.matrix()).as_quat()
         pose = np.concatenate([pos, quat])
-        dist = float(self.problem.dist_m[self.robot_node][n])
-        m, r = self.config.motion, self.reward
-        t = dist / m.linear_speed + self.robot_view.rotation_to(view) / m.angular_speed
-        return PlannedMove(int(n), pose, float(r.step_cost + r.cost_per_s * t), stats, action)
+        cost = self.problem.move_cost(self.robot_node, self.robot_view, n, view)  # the model's own price
+        return PlannedMove(int(n), pose, float(cost), stats, action)
 
     def _look_views(self, node: int, k: int, grids: dict) -> tuple[list[View], list[list[float]]]:
         """(views, masses[view][object]) of ``node``: up to ``k`` look directions (module doc);

@@ -70,6 +70,7 @@ class PathMap:
         self.shape = self.blocked.shape
         self._graph = _grid_graph(~self.blocked.ravel(), self.shape)
         self._labels = None  # connected component of every cell (computed on first use)
+        self._nearest = None  # nearest free cell of every cell (computed on first use)
 
     def _cells(self, positions_grid: np.ndarray) -> np.ndarray:
         """(K, D) int cell of each grid position on this map's grid (clipped inside)."""
@@ -86,12 +87,19 @@ class PathMap:
         if from_grid is not None and ok.any():
             if self._labels is None:
                 self._labels = connected_components(self._graph, directed=False)[1].reshape(self.shape)
-            start = self._cells(np.asarray(from_grid, dtype=float).reshape(1, 3))[0]
-            if self.blocked[tuple(start)] and not self.blocked.all():  # leaves through the nearest free cell
-                _, idx = ndimage.distance_transform_edt(self.blocked, return_indices=True)
-                start = idx[(slice(None), *start)]
+            start = self._free_cell_near(self._cells(np.asarray(from_grid, dtype=float).reshape(1, 3))[0])
             ok &= self._labels[tuple(c.T)] == self._labels[tuple(start)]
         return ok
+
+    def _free_cell_near(self, cell: np.ndarray) -> np.ndarray:
+        """``cell`` itself when free (or when every cell is blocked), else the nearest free cell (a
+        robot standing in a grown obstacle leaves through it); the lookup is built once per map."""
+        if not self.blocked[tuple(cell)] or self.blocked.all():
+            return cell
+        if self._nearest is None:
+            self._nearest = ndimage.distance_transform_edt(self.blocked, return_distances=False,
+                                                           return_indices=True)
+        return self._nearest[(slice(None), *cell)]
 
     def _segment_clear(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """bool (P,): the straight segments a[p] -> b[p] (map-grid cell units) cross no blocked cell."""
@@ -117,9 +125,8 @@ class PathMap:
         K = len(pos)
         cells = self._cells(pos)
         extra = np.zeros(K)
-        if snap is not None and self.blocked[tuple(cells[snap])] and not self.blocked.all():
-            _, idx = ndimage.distance_transform_edt(self.blocked, return_indices=True)
-            near = idx[(slice(None), *cells[snap])]
+        near = None if snap is None else self._free_cell_near(cells[snap])
+        if near is not None and not np.array_equal(near, cells[snap]):
             extra[snap] = float(np.linalg.norm(near - cells[snap])) * self.cell_m
             cells = cells.copy()
             cells[snap] = near

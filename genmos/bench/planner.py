@@ -11,6 +11,11 @@ two-tables cloud built here (3.2 x 3.2 x 2.4 m at 0.1 m, octree 32, two
 targets, 10 nodes) with uniform and occupancy priors, and the lab121 lidar map
 from ``../shared/data/lab121`` when present (``--scenes`` picks; times are medians, or the best
 for graph_ms, over ``--repeats``).
+
+``--clock wall`` (default) times with the wall clock: on an idle machine that is what a robot waits.
+``--clock cpu`` counts the CPU seconds of this process instead (``time.process_time``; the planner is
+single-threaded), so a shared, loaded machine does not inflate the figures; ``sims_per_s`` is then
+the simulations of the 1 s plan over its CPU seconds. Each result names its ``clock``.
 """
 
 from __future__ import annotations
@@ -18,11 +23,8 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from pathlib import Path
 
 import numpy as np
-
-_LAB121 = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "lab121"
 
 # (min, max) boxes of the two-tables scene, world m; region centred at (0, 0, 1.2)
 TWO_TABLES_BOXES = [
@@ -65,11 +67,14 @@ def two_tables_config(prior: str, planner: dict | None = None) -> dict:
 def _lab121_config() -> tuple[dict, np.ndarray, np.ndarray] | str:
     import yaml
 
-    scene_path = _LAB121 / "scene.yaml"
+    from genmos.sim.scene import shared_data_dir
+
+    lab = shared_data_dir() / "lab121"  # $GENMOS_DATA/lab121, default ../shared/data beside the repo
+    scene_path = lab / "scene.yaml"
     if not scene_path.exists():
-        return f"lab121 data not found at {_LAB121.resolve()}"
+        return f"lab121 data not found at {lab.resolve()} (set GENMOS_DATA to the shared data directory)"
     scene = yaml.safe_load(scene_path.read_text())
-    cloud = np.load(_LAB121 / scene.get("environment_cloud", "points.npy")).astype(np.float32)
+    cloud = np.load(lab / scene.get("environment_cloud", "points.npy")).astype(np.float32)
     reg = scene["region"]
     cfg = {
         "search_region": {"octree_size": 32, "res": 0.1, "region_size": list(reg["size"]), "center": list(reg["center"])},
@@ -84,8 +89,11 @@ def _lab121_config() -> tuple[dict, np.ndarray, np.ndarray] | str:
 
 
 def measure(cfg_dict: dict, cloud: np.ndarray, pose7: np.ndarray, repeats: int = 5, planning_time: float = 1.0,
-            num_sims: int = 200) -> dict:
-    """Timings of one scene/prior (see the module doc)."""
+            num_sims: int = 200, clock: str = "wall") -> dict:
+    """Timings of one scene/prior (see the module doc); ``clock``: ``wall`` or ``cpu``."""
+    if clock not in ("wall", "cpu"):
+        raise ValueError(f"clock must be 'wall' or 'cpu', got {clock!r}")
+    now = time.process_time if clock == "cpu" else time.perf_counter
     from genmos.config import PlannerConfig, load_agent_config
     from genmos.planner.agent import SearchAgent
     from genmos.planner.view_graph import node_visibility, sample_view_graph
@@ -95,35 +103,37 @@ def measure(cfg_dict: dict, cloud: np.ndarray, pose7: np.ndarray, repeats: int =
     beliefs = agent.planning_beliefs(unfound_only=True)
     graph_t = []
     for _ in range(repeats + 1):
-        t = time.perf_counter()
+        t = now()
         g = sample_view_graph(agent.region, agent.occupancy, beliefs, pose7[:3], agent.config.view_graph,
                               agent._reach_m(), np.random.default_rng(0))
-        graph_t.append(time.perf_counter() - t)
-    t = time.perf_counter()
+        graph_t.append(now() - t)
+    t = now()
     for p in g.positions_world:
         node_visibility(agent.region, agent.occupancy, p, agent._reach_m())
-    vis_s = time.perf_counter() - t
+    vis_s = now() - t
     agent.set_planner(PlannerConfig(type="pouct", planning_time=planning_time, stop_stable=0))
     agent.prepare_planning()
     agent.set_look_views(range(agent.problem.num_nodes))
     agent.planner.plan(agent)  # warm-up (view and observation caches)
+    t = now()
     agent.planner.plan(agent)
+    spent = now() - t
     st = agent.planner.last_stats
-    sims_per_s = st["num_sims"] / st["planning_time_s"]
+    sims_per_s = st["num_sims"] / (spent if clock == "cpu" else st["planning_time_s"])
     depth = st["max_depth"]
     views_t = []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t = now()
         agent.set_look_views(range(agent.problem.num_nodes))
-        views_t.append(time.perf_counter() - t)
+        views_t.append(now() - t)
 
     def plan_times(cfg: PlannerConfig) -> tuple[float, float]:
         agent.set_planner(cfg)
         ts, sims = [], []
         for _ in range(repeats):
-            t = time.perf_counter()
+            t = now()
             planned = agent.plan()
-            ts.append(time.perf_counter() - t)
+            ts.append(now() - t)
             sims.append(planned.stats["num_sims"])
         return 1000 * float(np.median(ts)), float(np.median(sims))
 
@@ -141,6 +151,7 @@ def measure(cfg_dict: dict, cloud: np.ndarray, pose7: np.ndarray, repeats: int =
         "vis_ms": round(1000 * vis_s, 2),
         "max_depth_reached": int(depth),
         "num_nodes": int(g.num_nodes),
+        "clock": clock,
     }
 
 
@@ -173,11 +184,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repeats", type=int, default=5, help="repeats per timing (>= 1)")
     parser.add_argument("--planning-time", type=float, default=1.0, help="s of the sims_per_s plan")
     parser.add_argument("--num-sims", type=int, default=200, help="simulations of plan_ms and mr_plan_ms")
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                        help="time with the wall clock (default) or this process's CPU seconds (a loaded machine "
+                        "does not inflate them)")
 
 
 def run(args: argparse.Namespace) -> int:
     if args.repeats < 1 or args.num_sims < 1 or not args.planning_time > 0:
         raise SystemExit("genmos bench planner: --repeats and --num-sims must be >= 1, --planning-time > 0")
-    res = run_all(args.scenes, repeats=args.repeats, planning_time=args.planning_time, num_sims=args.num_sims)
+    res = run_all(args.scenes, repeats=args.repeats, planning_time=args.planning_time, num_sims=args.num_sims,
+                  clock=args.clock)
     print(json.dumps(res) if args.json else json.dumps(res, indent=2))
     return 0

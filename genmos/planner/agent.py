@@ -58,6 +58,7 @@ from genmos.errors import (
     UnknownObjectError,
 )
 from genmos.octree._checks import check_cloud, check_pose7
+from genmos.octree.belief import OctreeBelief
 from genmos.octree.camera import FrustumCamera
 from genmos.octree.observation import Detection, apply_observation, build_observations
 from genmos.octree.occupancy import OccupancyOctree
@@ -78,8 +79,9 @@ _log = logging.getLogger(__name__)
 
 _TV_RESET = 0.3  # reset the POUCT tree when the coarse belief moved by more than this (total variation)
 _RESET_LEVEL = 2
-_MIN_COVERED = 0.02
-_FAILED_FIND_FACTOR = 1e-3  # belief kept where a Find the robot did not confirm was declared  # a graph that sees less belief mass than this is resampled at every plan
+_MIN_COVERED = 0.02  # a graph that sees less belief mass than this is resampled at every plan
+_FAILED_FIND_FACTOR = 1e-3  # belief kept where a Find the robot did not confirm was declared
+_STILL_RAD = np.radians(1.0)  # a look within this of the camera's own view is not a Move (it stays put)
 
 
 @dataclass
@@ -248,6 +250,7 @@ class SearchAgent(AgentSurface):
         self.graph_resamples = 0
         self._last_find_failed = False  # the last executed action was a Find that found nothing
         self._views_for: set[int] = set()  # nodes whose look directions were chosen for this plan
+        self._plan_memo: dict | None = None  # the planning beliefs of the plan in progress (None: none)
         self._resample_graph()
 
     # --- properties (and AgentSurface's) ------------------------------------------
@@ -270,8 +273,41 @@ class SearchAgent(AgentSurface):
         return View(R[:, 0], R[:, 1], R[:, 2])
 
     def planning_beliefs(self, unfound_only: bool = False) -> list:
-        """OctreeBeliefs in object order (only the unfound ones with ``unfound_only``)."""
-        return [self.beliefs[oid] for oid in self._ids if not (unfound_only and oid in self._found)]
+        """The OctreeBeliefs the planner plans with, in object order (only the unfound ones with
+        ``unfound_only``): each unfound object's belief conditioned on the cells some node of the
+        view graph sees (module doc, "Planning beliefs"); found objects' beliefs as they are, and
+        every belief as it is before the first planning model is built."""
+        return [self._searchable(oid) for oid in self._ids if not (unfound_only and oid in self._found)]
+
+    def _searchable(self, oid: str):
+        """``oid``'s belief conditioned on the cells the graph sees (computed once per plan, and at
+        every call outside one); the belief itself when found, when there is no planning model
+        yet, when the graph sees all of its mass or none of it."""
+        b = self.beliefs[oid]
+        if oid in self._found or self.problem is None:
+            return b
+        memo = getattr(self, "_plan_memo", None)  # (absent in an agent restored from an older checkpoint)
+        out = None if memo is None else memo.get(oid)
+        if out is None:
+            S = self.region.octree_size
+            values = b.prob_grid(0) * self._union_mask().reshape(S, S, S)
+            total = float(values.sum())
+            out = b if total <= 0.0 or total >= 1.0 - 1e-12 else OctreeBelief(S, values=values / total)
+            if memo is not None:
+                memo[oid] = out
+        return out
+
+    def _union_mask(self) -> np.ndarray:
+        """(S^3,) bool: the flat cells some graph node sees (cached per SearchProblem)."""
+        cache = self.problem.__dict__
+        m = cache.get("_union_mask")
+        if m is None:
+            S = self.region.octree_size
+            m = np.zeros(S**3, dtype=bool)
+            for v in self.problem.visibility:
+                m |= np.frombuffer(v, dtype=np.uint8).astype(bool)
+            cache["_union_mask"] = m
+        return m
 
     # --- region / planner ----------------------------------------------------
     def update_region(self, cloud_world) -> int:
@@ -318,7 +354,7 @@ class SearchAgent(AgentSurface):
         self.graph = sample_view_graph(
             self.region,
             self.occupancy,
-            self.planning_beliefs(unfound_only=True),
+            [self.beliefs[oid] for oid in self._ids if oid not in self._found],  # not conditioned on the old graph
             self._pose[:3],
             self.config.view_graph,
             self._reach_m(),
@@ -415,6 +451,35 @@ class SearchAgent(AgentSurface):
                 self.problem.__dict__.pop("_node_geom", None)
                 self.problem.__dict__.pop("_node_rel", None)
                 self.problem.__dict__.pop("_union_keys", None)
+                self.problem.__dict__.pop("_union_mask", None)
+
+    def _see_proven(self, pose: np.ndarray, obs: dict) -> None:
+        """Make the observation from ``pose`` agree with the planning model: cells an earlier
+        detection proved visible from the graph node the camera is at (:meth:`_prove_visible`),
+        which the planner counts as seen from there, are seen from there, also where the
+        occupancy calls them occluded (a frustum cell the occupancy hides becomes a visible one,
+        free unless a detection labeled it). Without this, a detection in cells the occupancy
+        hides (a false positive behind an obstacle, a partly hidden target) left belief there
+        that every view from that node was credited with and no look could lower."""
+        if not self._proven:
+            return
+        tol = max(self.region.res, 0.5 * self.config.view_graph.sep)
+        node = self.graph.nearest_node(pose[:3], tol)
+        if node is None:
+            return
+        proven = self._proven.get(self._position_key(self.graph.positions_world[node]))
+        if proven is None:
+            return
+        S = self.region.octree_size
+        for o in obs.values():
+            occ = o.occluded
+            if not occ.shape[0]:
+                continue
+            seen = np.isin((occ[:, 0] * S + occ[:, 1]) * S + occ[:, 2], proven)
+            if seen.any():
+                o.keys = np.concatenate([o.keys, occ[seen]])
+                o.labeled = np.concatenate([o.labeled, np.zeros(int(seen.sum()), dtype=bool)])
+                o.occluded = occ[~seen]
 
     def prepare_planning(self) -> None:
         """Resample the graph if needed, locate the robot on it, build the SearchProblem."""
@@ -505,16 +570,13 @@ class SearchAgent(AgentSurface):
 
     def _visible_mass(self) -> float:
         """Fraction of the unfound targets' belief in cells some graph node sees (``view_graph.visible_mass``)."""
-        beliefs = self.planning_beliefs(unfound_only=True)
+        beliefs = [self.beliefs[oid] for oid in self._ids if oid not in self._found]
         if not beliefs:
             return 1.0
         cache = self.problem.__dict__
         if "_union_keys" not in cache:
             S = self.region.octree_size
-            union = np.zeros(S**3, dtype=bool)
-            for v in self.problem.visibility:
-                union |= np.frombuffer(v, dtype=np.uint8).astype(bool)
-            cache["_union_keys"] = np.stack(np.unravel_index(np.flatnonzero(union), (S, S, S)), axis=1)
+            cache["_union_keys"] = np.stack(np.unravel_index(np.flatnonzero(self._union_mask()), (S, S, S)), axis=1)
         keys = cache["_union_keys"]
         return float(sum(b.prob(keys).sum() for b in beliefs) / len(beliefs)) if keys.shape[0] else 0.0
 
@@ -524,6 +586,13 @@ class SearchAgent(AgentSurface):
             raise PlannerNotSetError("no planner: call set_planner (CreatePlanner) first")
         if self.done:
             raise SearchFinishedError("every target is already found: nothing left to plan")
+        self._plan_memo = {}
+        try:
+            return self._plan(cancel)
+        finally:
+            self._plan_memo = None
+
+    def _plan(self, cancel) -> PlannedMove | PlannedFind:
         self.prepare_planning()
         self._views_for = set()
         if getattr(self.planner, "uses_views", False):
@@ -531,6 +600,10 @@ class SearchAgent(AgentSurface):
         self.problem.root_detected = self.last_detected & ~self.found_mask
         self.problem.root_node = self.robot_node
         self.problem.root_find_blocked = self._last_find_failed
+        here = self.robot_view.matrix()
+        self.problem.root_still = frozenset(
+            k for k, v in enumerate(self.problem.views[self.robot_node])
+            if np.arccos(np.clip(0.5 * (np.trace(here.T @ v.matrix()) - 1.0), -1.0, 1.0)) < _STILL_RAD)
         self.problem.find_needs_detection = (self._planner_config or PlannerConfig()).find_needs_detection
         action = self.planner.plan(self, cancel)
         stats = dict(self.planner.last_stats)
@@ -547,7 +620,7 @@ class SearchAgent(AgentSurface):
         k = (self._planner_config or PlannerConfig()).look_directions
         views, masses = list(p.views), list(p.masses)
         cover = list(p.cover) if p.cover is not None else [[None] * len(v) for v in p.views]
-        grids = {j: self.beliefs[oid].prob_grid(0).ravel() for j, oid in enumerate(self._ids) if oid not in self._found}
+        grids = {j: self._searchable(oid).prob_grid(0).ravel() for j, oid in enumerate(self._ids) if oid not in self._found}
         for n in nodes:
             views[n], masses[n], cover[n] = self._look_views(int(n), k, grids)
             self._views_for.add(int(n))
@@ -606,7 +679,7 @@ class SearchAgent(AgentSurface):
                     return (views,) + self._view_masses(node, views, cam, grids, unfound)
         best_k, best_p = None, -1.0
         for j in unfound:
-            kk, pp = self.beliefs[self._ids[j]].top_k(1, level=level)
+            kk, pp = self._searchable(self._ids[j]).top_k(1, level=level)
             if len(pp) and pp[0] > best_p:
                 best_k, best_p = kk, float(pp[0])
         if best_k is None:
@@ -760,6 +833,7 @@ class SearchAgent(AgentSurface):
             if group:
                 obs.update(build_observations(self.region, self.occupancy, group, pose,
                                               [d for d in dets if d.label in group], occlusion=flag))
+        self._see_proven(pose, obs)
         before = self._coarse(unfound)
         for oid, o in obs.items():
             a, b = self.likelihoods[oid]

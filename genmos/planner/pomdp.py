@@ -294,6 +294,11 @@ class SearchProblem:
         self.root_detected = 0  # detections of the last real observation (at the root: no history yet)
         self.root_node = 0  # the robot's node at the root
         self.root_find_blocked = False  # the last real action was a Find that found nothing
+        # looks of root_node that are the camera's own view: not offered at the root. Looking again
+        # from the same pose sees the same scene (a real detector's miss repeats), and a step that
+        # changes nothing but costs little would otherwise win whenever every plan's value is
+        # negative (a thin belief: the robot stood still until its step limit)
+        self.root_still: frozenset[int] = frozenset()
         self.find_needs_detection = True
         self.unreachable = frozenset(int(n) for n in unreachable)  # nodes a move to is not offered
         self._obs = {}
@@ -530,7 +535,8 @@ class MosPolicyModel(pomdp_py.RolloutPolicy):
     """Legal actions (``SearchProblem.legal_actions``): the looks at the current node, Moves to
     the other nodes (``move_to``) and, right after an observation that detected an unfound
     target, Find; at the root not after a real Find that found nothing (the model cannot
-    tell why it failed, e.g. a wrong location: from the same view it would fail again).
+    tell why it failed, e.g. a wrong location: from the same view it would fail again), and
+    no Move to the view the camera is at (``SearchProblem.root_still``).
     Everything here reads the history (the robot's own actions and
     observations), never the hidden target cells; the node of a history is that of its last
     Move (the root's node without one), its detections those of its last observation (the
@@ -563,9 +569,13 @@ class MosPolicyModel(pomdp_py.RolloutPolicy):
                 if not a.is_find:
                     node = a.node
                     break
-        if not history and p.root_find_blocked:
-            return p.moves_only[node]
-        return p.legal_actions(node, self._detected(history))
+        if history:
+            return p.legal_actions(node, self._detected(history))
+        acts = p.moves_only[node] if p.root_find_blocked else p.legal_actions(node, self._detected(history))
+        if p.root_still:  # the real robot does not re-take the view it is at (see SearchProblem.root_still)
+            out = [a for a in acts if a.is_find or a.node != node or a.look not in p.root_still]
+            return out or acts
+        return acts
 
     def rollout(self, state: MosState, history=None) -> MosAction:
         p = self.p

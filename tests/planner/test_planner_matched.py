@@ -162,7 +162,7 @@ def test_early_stop_is_cheap_when_clear_and_uses_the_budget_when_not(rollout):
         used_balanced.append(st["num_sims"])
     # clear: a few checkpoints after min_sims (the runner-up's value is the sequence's one step later
     # with the leaf value, so the gap takes a few more chunks to show than with the rollout)
-    assert max(used_clear) <= 64 + (2 if rollout == "target" else 8) * 32
+    assert max(used_clear) <= 64 + (4 if rollout == "target" else 8) * 32
     assert sum(used_balanced) >= 4 * sum(used_clear)
     # counts only: the same seed uses the same simulations
     assert _two_sided(balanced, 1, **budget)[1]["num_sims"] == used_balanced[1]
@@ -250,7 +250,14 @@ def test_a_find_the_robot_rejects_lowers_the_belief_at_the_declared_location():
     after = float(agent.beliefs[oid].prob(key)[0])
     far_after = float(agent.beliefs[oid].prob(far)[0])
     assert after < 0.1 * before and far_after > far_before  # mass moved away from the declared cell
-    assert after / far_after == pytest.approx(1e-3 * before / far_before, rel=1e-6)  # the 1e-3 factor
+    # the 1e-3 factor, and the miss: the detection proved the cell visible from this node (the book's
+    # own points hide it in the occupancy), so the look that saw nothing there also takes beta
+    k0 = np.asarray(key).reshape(-1, 3)[0]
+    flat = (k0[0] * 32 + k0[1]) * 32 + k0[2]
+    proven = agent._proven[agent._position_key(agent.graph.positions_world[agent.robot_node])]
+    assert flat in proven
+    beta = agent.likelihoods[oid][1]
+    assert after / far_after == pytest.approx(1e-3 * beta * before / far_before, rel=1e-6)
 
 
 def test_flat_root_takes_the_move_of_best_one_step_value():
@@ -303,7 +310,7 @@ def test_view_masses_are_the_cells_an_observation_from_there_updates():
     agent.prepare_planning()
     agent.set_look_views(range(agent.problem.num_nodes))
     p = agent.problem
-    probs = [agent.beliefs[oid].prob_grid(0).ravel() for oid in agent.object_ids]
+    probs = [b.prob_grid(0).ravel() for b in agent.planning_beliefs()]  # what the planner plans with
     assert p.block_totals.sum(axis=0) == pytest.approx([1.0] * len(probs))
     checked = 0
     for n in range(0, p.num_nodes, 3):

@@ -141,12 +141,12 @@ def test_resampling_follows_covered_mass():
     corner = (-1.4, 1.4, 2.2)
     for oid in agent.object_ids:
         agent.beliefs[oid] = groundtruth_prior(agent.region, corner)
-    assert covered_mass(agent.graph, agent.planning_beliefs(True), 32, 8.0, 2) < 0.4
+    assert covered_mass(agent.graph, list(agent.beliefs.values()), 32, 8.0, 2) < 0.4
     agent.plan()
     assert agent.graph_resamples == n0 + 1
     d = np.linalg.norm(agent.graph.positions_world[1:] - np.asarray(corner), axis=1)
     assert d[0] <= 0.8 + 0.35  # best-scored node first: it reaches the corner (coarse scoring tolerance)
-    assert covered_mass(agent.graph, agent.planning_beliefs(True), 32, 8.0, 2) >= 0.4
+    assert covered_mass(agent.graph, list(agent.beliefs.values()), 32, 8.0, 2) >= 0.4
 
 
 def test_node_visibility_respects_occlusion(scene):

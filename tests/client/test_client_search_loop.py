@@ -46,10 +46,12 @@ def test_max_steps_and_keep_agent(address):
         result = SearchLoop(client, robot, "loop2", TWO_YAML, max_steps=4, keep_agent=True).run()
         rb = client.get_robot_belief("loop2")
         assert rb.state in ("planner_set", "done") and rb.action_in_flight == ""
-        # the server saw the robot's moves: its pose is the last reached goal
+        # the server saw the robot's moves: its pose is the last reached goal (the quaternion as
+        # the server keeps it, normalized: equal to the last bit or two)
         moves = [r.action for r in result.history if isinstance(r.action, MoveViewpoint)]
-        if moves:
-            assert rb.camera_pose == robot.pose
+        assert moves
+        assert rb.camera_pose.position == pytest.approx(robot.pose.position, abs=1e-12)
+        assert rb.camera_pose.orientation == pytest.approx(robot.pose.orientation, abs=1e-12)
         client.delete_agent("loop2")
     assert not result.success and result.reason == "max_steps" and result.steps == 4
     _check_accounting(result, robot)

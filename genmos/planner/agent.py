@@ -58,7 +58,6 @@ from genmos.errors import (
     UnknownObjectError,
 )
 from genmos.octree._checks import check_cloud, check_pose7
-from genmos.octree.belief import OctreeBelief
 from genmos.octree.camera import FrustumCamera
 from genmos.octree.observation import Detection, apply_observation, build_observations
 from genmos.octree.occupancy import OccupancyOctree
@@ -250,7 +249,6 @@ class SearchAgent(AgentSurface):
         self.graph_resamples = 0
         self._last_find_failed = False  # the last executed action was a Find that found nothing
         self._views_for: set[int] = set()  # nodes whose look directions were chosen for this plan
-        self._plan_memo: dict | None = None  # the planning beliefs of the plan in progress (None: none)
         self._resample_graph()
 
     # --- properties (and AgentSurface's) ------------------------------------------
@@ -273,29 +271,8 @@ class SearchAgent(AgentSurface):
         return View(R[:, 0], R[:, 1], R[:, 2])
 
     def planning_beliefs(self, unfound_only: bool = False) -> list:
-        """The OctreeBeliefs the planner plans with, in object order (only the unfound ones with
-        ``unfound_only``): each unfound object's belief conditioned on the cells some node of the
-        view graph sees (module doc, "Planning beliefs"); found objects' beliefs as they are, and
-        every belief as it is before the first planning model is built."""
-        return [self._searchable(oid) for oid in self._ids if not (unfound_only and oid in self._found)]
-
-    def _searchable(self, oid: str):
-        """``oid``'s belief conditioned on the cells the graph sees (computed once per plan, and at
-        every call outside one); the belief itself when found, when there is no planning model
-        yet, when the graph sees all of its mass or none of it."""
-        b = self.beliefs[oid]
-        if oid in self._found or self.problem is None:
-            return b
-        memo = getattr(self, "_plan_memo", None)  # (absent in an agent restored from an older checkpoint)
-        out = None if memo is None else memo.get(oid)
-        if out is None:
-            S = self.region.octree_size
-            values = b.prob_grid(0) * self._union_mask().reshape(S, S, S)
-            total = float(values.sum())
-            out = b if total <= 0.0 or total >= 1.0 - 1e-12 else OctreeBelief(S, values=values / total)
-            if memo is not None:
-                memo[oid] = out
-        return out
+        """OctreeBeliefs in object order (only the unfound ones with ``unfound_only``)."""
+        return [self.beliefs[oid] for oid in self._ids if not (unfound_only and oid in self._found)]
 
     def _union_mask(self) -> np.ndarray:
         """(S^3,) bool: the flat cells some graph node sees (cached per SearchProblem)."""
@@ -354,7 +331,7 @@ class SearchAgent(AgentSurface):
         self.graph = sample_view_graph(
             self.region,
             self.occupancy,
-            [self.beliefs[oid] for oid in self._ids if oid not in self._found],  # not conditioned on the old graph
+            self.planning_beliefs(unfound_only=True),
             self._pose[:3],
             self.config.view_graph,
             self._reach_m(),
@@ -570,7 +547,7 @@ class SearchAgent(AgentSurface):
 
     def _visible_mass(self) -> float:
         """Fraction of the unfound targets' belief in cells some graph node sees (``view_graph.visible_mass``)."""
-        beliefs = [self.beliefs[oid] for oid in self._ids if oid not in self._found]
+        beliefs = self.planning_beliefs(unfound_only=True)
         if not beliefs:
             return 1.0
         cache = self.problem.__dict__
@@ -586,13 +563,6 @@ class SearchAgent(AgentSurface):
             raise PlannerNotSetError("no planner: call set_planner (CreatePlanner) first")
         if self.done:
             raise SearchFinishedError("every target is already found: nothing left to plan")
-        self._plan_memo = {}
-        try:
-            return self._plan(cancel)
-        finally:
-            self._plan_memo = None
-
-    def _plan(self, cancel) -> PlannedMove | PlannedFind:
         self.prepare_planning()
         self._views_for = set()
         if getattr(self.planner, "uses_views", False):
@@ -620,7 +590,7 @@ class SearchAgent(AgentSurface):
         k = (self._planner_config or PlannerConfig()).look_directions
         views, masses = list(p.views), list(p.masses)
         cover = list(p.cover) if p.cover is not None else [[None] * len(v) for v in p.views]
-        grids = {j: self._searchable(oid).prob_grid(0).ravel() for j, oid in enumerate(self._ids) if oid not in self._found}
+        grids = {j: self.beliefs[oid].prob_grid(0).ravel() for j, oid in enumerate(self._ids) if oid not in self._found}
         for n in nodes:
             views[n], masses[n], cover[n] = self._look_views(int(n), k, grids)
             self._views_for.add(int(n))
@@ -679,7 +649,7 @@ class SearchAgent(AgentSurface):
                     return (views,) + self._view_masses(node, views, cam, grids, unfound)
         best_k, best_p = None, -1.0
         for j in unfound:
-            kk, pp = self._searchable(self._ids[j]).top_k(1, level=level)
+            kk, pp = self.beliefs[self._ids[j]].top_k(1, level=level)
             if len(pp) and pp[0] > best_p:
                 best_k, best_p = kk, float(pp[0])
         if best_k is None:

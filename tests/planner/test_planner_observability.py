@@ -1,7 +1,5 @@
 """What the planner may count on seeing, checked against second computations in the test:
 
-- the planning beliefs are each belief conditioned on the cells some view-graph node sees
-  (a brute-force product with the union of the nodes' visibility);
 - cells a detection proved visible from a node (though the occupancy hides them) are seen again by
   the next look from that node: a miss there lowers them by beta, as the planning model assumes;
 - the root never offers a Move to the view the camera is already at.
@@ -15,48 +13,10 @@ from planner_helpers import make_agent, two_tables_config
 from test_planner_tiny_pomdp import NEAR_NODE0, _plan, _Planning, _problem
 
 from genmos.config import PlannerConfig
-from genmos.octree.belief import OctreeBelief
 from genmos.octree.observation import Detection
 from genmos.planner.pomdp import MosPolicyModel
 
 S = 32
-
-
-def _union_of_node_visibility(problem) -> np.ndarray:
-    out = np.zeros(S**3, dtype=bool)
-    for v in problem.visibility:
-        out |= np.array(list(v), dtype=np.uint8).astype(bool)  # byte by byte, not np.frombuffer
-    return out
-
-
-def test_planning_beliefs_are_the_beliefs_conditioned_on_the_cells_the_graph_sees():
-    agent = make_agent(two_tables_config("occupancy"))
-    agent.set_planner(PlannerConfig(num_sims=16))
-    agent.prepare_planning()
-    seen = _union_of_node_visibility(agent.problem)
-    assert 0 < seen.sum() < S**3  # the scene: the graph sees some cells, not all
-    for oid, planned in zip(agent.object_ids, agent.planning_beliefs()):
-        raw = agent.beliefs[oid].prob_grid(0).ravel()
-        assert 0.0 < raw[seen].sum() < 1.0  # part of the belief lies where no node sees
-        want = np.where(seen, raw, 0.0) / raw[seen].sum()
-        got = planned.prob_grid(0).ravel()
-        assert np.allclose(got, want, rtol=1e-9, atol=1e-15)
-        draws = planned.sample(2000, rng=np.random.default_rng(0))
-        assert seen[(draws[:, 0] * S + draws[:, 1]) * S + draws[:, 2]].all()
-        assert agent.beliefs[oid].prob_grid(0).ravel() == pytest.approx(raw)  # the agent's belief untouched
-
-
-def test_a_belief_the_graph_sees_entirely_is_planned_with_as_it_is():
-    agent = make_agent(two_tables_config("uniform"))
-    agent.set_planner(PlannerConfig(num_sims=16))
-    agent.prepare_planning()
-    seen = _union_of_node_visibility(agent.problem)
-    cell = np.argwhere(seen.reshape(S, S, S))[0]
-    v = np.zeros((S, S, S))
-    v[tuple(cell)] = 1.0
-    for oid in agent.object_ids:
-        agent.beliefs[oid] = OctreeBelief(S, values=v)
-    assert all(p is agent.beliefs[o] for o, p in zip(agent.object_ids, agent.planning_beliefs()))
 
 
 def _hidden_frustum_cell(agent, oid):

@@ -6,13 +6,13 @@ pose together). Scenes worked out by hand."""
 from __future__ import annotations
 
 import numpy as np
+from planner_helpers import make_agent, two_tables_config
 from scipy.spatial.transform import Rotation
 
 from genmos.octree.camera import FrustumCamera
 from genmos.octree.observation import Detection
 from genmos.octree.region import SearchRegion
 from genmos.planner import diagnostics as D
-from tests.planner.planner_helpers import make_agent, two_tables_config
 
 REGION = SearchRegion((0.0, 0.0, 1.0), (3.0, 3.0, 2.0), 16, 0.2)
 CAM = FrustumCamera(60.0, 1.0, 0.2, 2.0)

@@ -12,6 +12,7 @@ import pytest
 from planner_helpers import make_agent, two_tables_config
 
 from genmos.config import PlannerConfig
+from genmos.octree.observation import Detection
 from genmos.planner.agent import PlannedFind, PlannedMove, look_pose
 from genmos.planner.planners import PLANNERS, make_planner
 
@@ -110,3 +111,24 @@ def test_planners_report_empty_values_and_the_stats_keys_before_any_plan(name):
     assert set(planner.last_stats) == {"num_sims", "planning_time_s", "max_depth", "stopped_early"}
     if hasattr(planner, "action_values"):
         assert planner.action_values() == {}
+
+
+def test_a_find_names_the_most_probable_visible_cell_even_with_a_detection_elsewhere():
+    """The cup's belief is all at its cell X (ground-truth prior), in view; the detection labels another
+    visible cell Y. The Find names the cup at X: the most probable of the visible and labeled cells."""
+    cfg = two_tables_config("occupancy")
+    cfg["objects"] = [{"id": "cup", "size": 0.1, "prior": {"type": "groundtruth", "position": list(CUP)}}]
+    start = np.array([-0.8, -2.0, 1.3])
+    pose = look_pose(start, np.asarray(CUP))
+    agent = make_agent(cfg, pose=pose)
+    agent.set_planner(PlannerConfig(type="greedy"))
+    x_key = agent.region.world_to_grid(np.array([CUP]))[0][0]
+    vis, _ = agent.cameras["cup"].visible_keys(agent.region, agent.occupancy, agent.camera_pose7)
+    assert (vis == x_key).all(axis=1).any()  # the scene: X in view
+    others = vis[np.abs(vis - x_key).max(axis=1) >= 3]
+    y_key = others[len(others) // 2]
+    y = agent.region.grid_to_world(y_key[None])[0]
+    agent.update(agent.camera_pose7, [Detection("cup", box_center=tuple(y), box_size=(0.05, 0.05, 0.05))])
+    planned = agent.plan()
+    assert isinstance(planned, PlannedFind) and planned.object_ids == ["cup"]
+    assert np.allclose(planned.locations_world["cup"], agent.region.grid_to_world(x_key[None])[0])

@@ -157,9 +157,11 @@ def _wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def _score(statuses) -> tuple[str, int, int]:
+    """(detail, killed, checked): a time-out counts as killed; a mutant no test runs ("no tests") is
+    checked and not killed (a survivor); only "not checked" (not run yet) is left out."""
     count = collections.Counter(statuses)
     killed = count["killed"] + count["timeout"]
-    checked = sum(v for k, v in count.items() if k not in ("not checked", "no tests"))
+    checked = sum(v for k, v in count.items() if k != "not checked")
     detail = ", ".join(f"{k} {v}" for k, v in sorted(count.items()))
     return detail, killed, checked
 

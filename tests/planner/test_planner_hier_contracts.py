@@ -331,3 +331,42 @@ def test_update_refuses_an_action_that_is_not_planned_naming_its_type():
     ag = _agent()
     with pytest.raises(InvalidInputError, match="action must be a planned action, got str"):
         ag.update(START, [], action="move")
+
+
+def test_the_local_agent_keeps_the_reach_box_within_its_footprint_and_spreads_a_massless_target_uniformly():
+    """A stay builds the local agent: its reach box is the configured one cut to the local square's
+    footprint (x, y; z kept), a target with no 2D mass in the square gets a uniform local prior, and
+    the update's summary reports 0 labeled cells for a target the local agent does not search."""
+    data = _data(planner="greedy")
+    data["view_graph"] = {"reach_min": [-2.9, -1.4, 0.4], "reach_max": [-0.2, 1.4, 1.1]}
+    data["objects"][1]["prior"] = {"type": "groundtruth", "position": [2.5, 1.2, 0.3]}  # far from START
+    data["objects"].append({"id": "c", "size": 0.1, "prior": {"type": "groundtruth", "position": [-1.8, -0.4, 0.3]}})
+    data["detectors"]["c"] = {"far": 1.6, "true_positive": 0.9}  # c's column at the robot's place: a stay there
+    ag = HierarchicalAgent(AgentConfig.model_validate(data), _cloud(), START)
+    ag.set_planner(PlannerConfig(num_sims=40))
+    target = np.array([-1.2, -0.5, 0.5])
+    ag.update(START, [Detection("a", 1.0, target, np.array([0, 0, 0, 1.0]), np.array([0.1, 0.1, 0.1]))])
+    find = ag.plan()
+    ag.update(START, [], objects_found=["a"], action=find)
+    stay = None
+    for _ in range(10):
+        planned = ag.plan()
+        if isinstance(planned, PlannedStay):
+            stay = planned
+            break
+        ag.update(planned.camera_pose7, [], action=planned)
+    assert stay is not None
+    ag.update_region(_cloud())
+    loc = ag.local
+    assert ag.phase == "local" and loc.object_ids == ["b", "c"]
+    lo, hi = stay.center_world - stay.size_m / 2, stay.center_world + stay.size_m / 2
+    vg = loc.config.view_graph
+    want_lo = [max(-2.9, lo[0]), max(-1.4, lo[1]), 0.4]
+    want_hi = [max(min(-0.2, hi[0]), want_lo[0]), max(min(1.4, hi[1]), want_lo[1]), 1.1]
+    assert np.allclose(vg.reach_min, want_lo) and np.allclose(vg.reach_max, want_hi)
+    assert ag.level.mass_in("b", *ag.level.footprint_slices(stay.center_world, stay.size_m[0])) == 0.0
+    mask = loc.region.region_mask()
+    p = loc.beliefs["b"].prob_grid(0)
+    assert np.allclose(p[mask], 1.0 / mask.sum()) and not p[~mask].any()
+    summary = ag.update(ag.camera_pose7, [])
+    assert summary.num_labeled == {"a": 0, "b": 0, "c": 0}

@@ -79,13 +79,15 @@ def test_scale_box_and_mass_in_equal_loops_over_the_columns():
     b = level.beliefs["a"]
     b.p = Belief2D(rng.random((S, S)), level.column_mask).p
     before = b.p.copy()
-    lo, hi = np.array([1, 3]), np.array([5, 9])
-    ref = sum(before[i, j] for i in range(1, 5) for j in range(3, 9))
+    lo = np.argwhere(level.column_mask).min(axis=0) + [1, 3]  # a box inside the search space's columns
+    hi = lo + [4, 6]
+    ref = sum(before[i, j] for i in range(lo[0], hi[0]) for j in range(lo[1], hi[1]))
+    assert ref > 0 and (before[lo[0]:hi[0], lo[1]:hi[1]] > 0).all()
     assert np.isclose(level.mass_in("a", lo, hi), ref, rtol=1e-12)
     b.scale_box(lo, hi, 0.25)
     want = before.copy()
     for i, j in itertools.product(range(S), range(S)):
-        if 1 <= i < 5 and 3 <= j < 9:
+        if lo[0] <= i < hi[0] and lo[1] <= j < hi[1]:
             want[i, j] *= 0.25
     assert np.allclose(b.p, want / want.sum(), rtol=1e-12)
     assert np.isclose(b.p.sum(), 1.0)
@@ -243,6 +245,20 @@ def test_object_beliefs_top_k_threshold_and_level_against_a_dense_ranking(agent)
     assert set(agent.object_beliefs()) == {"a", "b"}
     empty = agent.object_beliefs(["a"], top_k=0)["a"]
     assert empty.centers_world.shape == (0, 3) and empty.probs.shape == (0,)
+
+
+def test_object_beliefs_top_k_breaks_ties_in_flat_order():
+    ag = HierarchicalAgent(_cfg(), _cloud(), START)
+    mask = ag.level.column_mask
+    vals = np.random.default_rng(1).integers(1, 4, size=mask.shape).astype(float)  # three values: many ties
+    ag.beliefs["a"].p = Belief2D(vals, mask).p
+    p = ag.beliefs["a"].p.ravel()
+    order = sorted(np.flatnonzero(p), key=lambda f: (-p[f], f))
+    S = mask.shape[0]
+    for k in (5, 40, 200):
+        got = ag.object_beliefs(["a"], top_k=k)["a"]
+        ref = np.array([_column_center(ag.level, f // S, f % S, float(ag.region.center[2])) for f in order[:k]])
+        assert np.allclose(got.centers_world, ref), k
 
 
 @pytest.mark.parametrize("kwargs, error, words", [

@@ -106,12 +106,14 @@ def test_reachable_from_a_blocked_start_begins_at_the_nearest_free_column():
 
 def test_covered_mass_sums_each_column_of_the_union_once():
     rng = np.random.default_rng(2)
-    S, side = 12, 3
+    S = 14
     probs = [rng.random((S, S)), rng.random((S, S))]
-    cells = np.array([[4, 4], [5, 6], [8, 2], [4, 5]])  # overlapping squares, away from the edges
-    inside = set()
-    for i, j in cells:
-        inside |= {(a, b) for a, b in itertools.product(range(i - 1, i + 2), range(j - 1, j + 2))}
-    ref = sum(probs[0][a, b] + probs[1][a, b] for a, b in inside)
-    assert covered_mass(probs, cells, side) == pytest.approx(ref, rel=1e-12)
+    cells = np.array([[4, 4], [5, 7], [9, 3], [4, 5]])  # overlapping squares, away from the edges
+    for side in (3, 4, 5):
+        inside = set()
+        for i, j in cells:  # rows i - side // 2 .. i - side // 2 + side - 1, as footprint_mass
+            lo_i, lo_j = i - side // 2, j - side // 2
+            inside |= set(itertools.product(range(lo_i, lo_i + side), range(lo_j, lo_j + side)))
+        ref = sum(probs[0][a, b] + probs[1][a, b] for a, b in inside)
+        assert covered_mass(probs, cells, side) == pytest.approx(ref, rel=1e-12), side
     assert covered_mass([], cells, side) == 0.0

@@ -14,8 +14,10 @@ package's results are summarised, and every mutant not killed is listed, in ``--
 
 ``--sample N`` generates the mutants of the current sources first, then runs N of them drawn at random (seed
 ``--seed``) instead of all, for a score with a confidence interval when a full run does not fit
-(mutmut's own order, fastest tests first, would bias a partial run). The sample is written to
-``out/mutmut/<package>/sample.txt`` and the report scores it separately.
+(mutmut's own order, fastest tests first, would bias a partial run). ``--seed`` given several times
+draws one sample per seed and runs their union (so that a later run re-tests every drawn mutant its
+new tests may kill). The draws are written to ``out/mutmut/<package>/sample-<seed>.txt`` (their union
+to ``sample.txt``) and the report scores each draw and the union separately.
 """
 
 from __future__ import annotations
@@ -137,13 +139,19 @@ def generate(pkg: str, max_children: int) -> None:
     subprocess.run([sys.executable, "-c", _GENERATE % max_children], cwd=WORK / pkg, check=True)
 
 
-def draw_sample(pkg: str, n: int, seed: int) -> list[str]:
+def draw_sample(pkg: str, n: int, seeds: list[int]) -> list[str]:
     names = mutant_names(pkg)
     if not names:
         raise SystemExit(f"{pkg}: no mutants generated")
-    pick = sorted(random.Random(seed).sample(names, min(n, len(names))))
-    (WORK / pkg / "sample.txt").write_text("\n".join(pick) + "\n")
-    return pick
+    for old in (WORK / pkg).glob("sample-*.txt"):
+        old.unlink()
+    union: set[str] = set()
+    for seed in seeds:
+        pick = sorted(random.Random(seed).sample(names, min(n, len(names))))
+        (WORK / pkg / f"sample-{seed}.txt").write_text("\n".join(pick) + "\n")
+        union |= set(pick)
+    (WORK / pkg / "sample.txt").write_text("\n".join(sorted(union)) + "\n")
+    return sorted(union)
 
 
 def _wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -177,13 +185,19 @@ def report(path: Path) -> str:
         detail, killed, checked = _score(res.values())
         score = 100.0 * killed / checked if checked else 0.0
         summary.append(f"{pkg}: {score:.1f}% killed of {checked} checked ({len(res)} mutants: {detail})")
-        sample_file = WORK / pkg / "sample.txt"
-        if sample_file.exists():
+        draws = sorted((WORK / pkg).glob("sample-*.txt"), key=lambda f: int(f.stem.split("-", 1)[1]))
+        if len(draws) > 1:
+            draws.append(WORK / pkg / "sample.txt")
+        elif not draws and (WORK / pkg / "sample.txt").exists():
+            draws = [WORK / pkg / "sample.txt"]
+        for sample_file in draws:
             sample = sample_file.read_text().split()
+            what = "the union of the draws" if sample_file.stem == "sample" and len(draws) > 1 else (
+                f"seed {sample_file.stem.split('-', 1)[1]}" if "-" in sample_file.stem else "sample")
             detail, killed, checked = _score(res.get(m, "not checked") for m in sample)
             lo, hi = _wilson(killed, checked)
-            summary.append(f"  random sample of {len(sample)}: {100.0 * killed / max(checked, 1):.1f}% killed of "
-                           f"{checked} checked (95% interval {100 * lo:.1f}-{100 * hi:.1f}%; {detail})")
+            summary.append(f"  random sample of {len(sample)} ({what}): {100.0 * killed / max(checked, 1):.1f}% "
+                           f"killed of {checked} checked (95% interval {100 * lo:.1f}-{100 * hi:.1f}%; {detail})")
         lines += [f"{name}: {status}" for name, status in sorted(res.items()) if status not in ("killed", "timeout")]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(summary + [""] + lines) + "\n")
@@ -197,7 +211,8 @@ def main(argv=None) -> int:
     ap.add_argument("--report", type=Path, default=REPO / "out" / "mutants.txt")
     ap.add_argument("--report-only", action="store_true", help="only summarise the runs made so far")
     ap.add_argument("--sample", type=int, default=None, help="run this many randomly drawn mutants per package")
-    ap.add_argument("--seed", type=int, default=0, help="seed of --sample")
+    ap.add_argument("--seed", type=int, action="append", default=None,
+                    help="seed of --sample (default 0); give it several times for one draw per seed")
     ap.add_argument("--keep-copy", action="store_true",
                     help="run on the package's copy as it is (do not bring in the current sources and tests)")
     args = ap.parse_args(argv)
@@ -210,7 +225,7 @@ def main(argv=None) -> int:
             print(f"== mutmut on {pkg} in {d}", flush=True)
             if args.sample:
                 generate(pkg, args.max_children)
-            names = draw_sample(pkg, args.sample, args.seed) if args.sample else []
+            names = draw_sample(pkg, args.sample, args.seed or [0]) if args.sample else []
             subprocess.run([str(MUTMUT), "run", "--max-children", str(args.max_children), *names], cwd=d,
                            check=False)
     print(report(args.report))

@@ -386,3 +386,20 @@ def test_the_local_agent_keeps_the_reach_box_within_its_footprint_and_spreads_a_
     assert np.allclose(p[mask], 1.0 / mask.sum()) and not p[~mask].any()
     summary = ag.update(ag.camera_pose7, [])
     assert summary.num_labeled == {"a": 0, "b": 0, "c": 0}
+
+
+def test_a_label_only_detection_is_declared_at_its_most_probable_labeled_coarse_voxel():
+    """No box: the Find's location is the center of a labeled coarse voxel (the label-only detection
+    labels every visible voxel of the coarse frustum) whose column is the most probable of them."""
+    ag = _agent()
+    ag.update(START, [Detection("a")])
+    planned = ag.plan()
+    assert isinstance(planned, PlannedFind) and planned.object_ids == ["a"]
+    vis, _ = ag.cameras["a"].visible_keys(ag.region, ag.level.occupancy, START)
+    centers = ag.region.grid_to_world(vis)
+    p = ag.beliefs["a"].p
+    col_p = p[vis[:, 0], vis[:, 1]]
+    loc = planned.locations_world["a"]
+    k = int(np.argmin(np.linalg.norm(centers - loc, axis=1)))
+    assert np.allclose(centers[k], loc)  # a labeled voxel's center
+    assert col_p[k] == col_p.max()

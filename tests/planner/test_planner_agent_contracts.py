@@ -12,6 +12,7 @@ import pytest
 from planner_helpers import make_agent, two_tables_config
 
 from genmos.config import PlannerConfig
+from genmos.errors import UnknownObjectError
 from genmos.octree.observation import Detection
 from genmos.planner.agent import PlannedFind, PlannedMove, look_pose
 from genmos.planner.planners import PLANNERS, make_planner
@@ -132,3 +133,9 @@ def test_a_find_names_the_most_probable_visible_cell_even_with_a_detection_elsew
     planned = agent.plan()
     assert isinstance(planned, PlannedFind) and planned.object_ids == ["cup"]
     assert np.allclose(planned.locations_world["cup"], agent.region.grid_to_world(x_key[None])[0])
+
+
+def test_an_unknown_detection_label_is_named_with_the_searched_objects():
+    agent = _uniform_agent()
+    with pytest.raises(UnknownObjectError, match=r"^detection label 'zzz' is not a searched object \['cup', 'book'\]$"):
+        agent.update(agent.camera_pose7, [Detection("zzz")])

@@ -49,8 +49,10 @@ def test_lifecycle_states_and_rounds(client):
         assert res.found == () and not res.done
         assert client.get_robot_belief("r1").state == "planner_set"
     assert MoveViewpoint in kinds  # nothing detected yet: the agent moves to look
-    # the robot pose follows the observations
-    assert client.get_robot_belief("r1").camera_pose == pose
+    # the robot pose follows the observations (its quaternion renormalised by the agent: equal to rounding)
+    got = client.get_robot_belief("r1").camera_pose
+    assert got.position == pose.position
+    assert np.allclose(got.orientation, pose.orientation, rtol=0, atol=1e-12)
     client.delete_agent("r1")
     with pytest.raises(NotFoundError):
         client.get_robot_belief("r1")

@@ -434,6 +434,17 @@ class HierarchicalConfig(_Strict):
         description="leave the local search when every unfound target's probability of being in it fell below this x its value at entry",
     )
     local_max_steps: Int = Field(15, ge=1, le=10000, description="local steps at most before control returns to the global level")
+    stay_model: Literal["learned", "fixed"] = Field(
+        "learned",
+        description="the global model's stay: learned = its cost and detection probability are the means over the local "
+        "searches completed so far (stay_cost_s and the detector's probability count as one prior search); fixed = "
+        "stay_cost_s and the detector's probability",
+    )
+    greedy_order: Literal["mass", "rate"] = Field(
+        "mass",
+        description="Greedy's next place: rate = the most expected finds per cost (stay's detection probability x the "
+        "place's mass / (travel + stay cost)); mass = the place holding the most belief",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> HierarchicalConfig:

@@ -43,7 +43,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + trials - 1")
     p.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated, of {METHODS}")
     p.add_argument("--res", type=float, default=0.1, help="local octree resolution, m")
-    p.add_argument("--local-octree", type=int, default=32, help="local octree size (cells per side)")
+    p.add_argument("--local-octree", type=int, default=64,
+                   help="local octree size (cells per side; 64 at 0.1 m: a 6.4 m local region, about twice the camera's 3 m reach)")
     p.add_argument("--global-res", type=float, default=0.3, help="2D global cell, m")
     p.add_argument("--num-sims", type=int, default=200, help="POUCT simulations per plan (both levels)")
     p.add_argument("--clock", choices=("cpu", "wall"), default="cpu",

@@ -7,20 +7,27 @@ State: the robot's place, the bitmask of found objects, one floor column per tar
 - Transition: MoveTo(n) puts the robot at n; Stay keeps it; Find adds every unfound target whose
   column lies in the local region of the robot's place.
 - Observation (bitmask of detected targets): after Stay, each unfound target in the place's local
-  region is detected with probability ``p_stay`` (the detector's); MoveTo (navigation, the
+  region is detected with probability ``p_stay`` (the agent's stay model: the detector's, or
+  learned from the local searches run, ``hierarchical.stay_model``); MoveTo (navigation, the
   thesis' subgoal) and Find observe nothing in the model. The look the robot takes on arrival is a
   real observation all the same: it updates the 2D beliefs, and a detection makes Find legal.
 - Reward (seconds, as the 3D model): MoveTo -(step_cost + cost_per_s x path length /
-  linear_speed); Stay -(step_cost + cost_per_s x stay_cost_s); Find r_find_correct per newly found
-  target (r_find_wrong if none) - step_cost.
+  linear_speed); Stay -``stay_cost`` (default step_cost + cost_per_s x stay_cost_s; the agent's
+  learned stay model passes the mean cost of its local searches); Find r_find_correct per newly
+  found target (r_find_wrong if none) - step_cost.
 - Find is legal only right after an observation that detected an unfound target.
 
 POUCT (``GlobalPOUCT``): pomdp-py POUCT with ``num_sims`` simulations (at most ``planning_time``
 CPU seconds of the planning thread, checked every 64 simulations), a
 fresh tree per plan, rollouts: Find after a detection, else Stay when the rollout's sampled target
 lies in the place's region, else a uniformly drawn Move or Stay. Greedy (``GlobalGreedy``): Find
-after a detection; Stay where the place's local region holds the most belief (the robot's place
-when it is within 10% of the best), else a move along the graph's shortest path toward that place.
+after a detection, else it picks a place and stays there when it is the robot's, else moves along
+the graph's shortest path toward it. The place (``hierarchical.greedy_order``): ``rate`` = the
+most expected finds per cost, ``p_stay x mass(n) / (travel cost(node -> n) + stay_cost)`` with
+``mass(n)`` the unfound targets' belief in n's local region and the travel cost the model's
+MoveTo costs along the cheapest path over the graph's usable edges (the order in which searching boxes minimises the expected cost to find a target in
+classic search theory: largest detection probability x probability / cost first); ``mass`` = the
+place with the most mass (the robot's place when it is within 10% of the best).
 """
 
 from __future__ import annotations
@@ -94,13 +101,14 @@ class GlobalProblem:
 
     def __init__(self, S: int, cells: np.ndarray, edges: np.ndarray, dist: np.ndarray, side_cells: int,
                  p_stay: float, reward, motion, stay_cost_s: float, num_objects: int,
-                 unreachable: set = frozenset()):
+                 unreachable: set = frozenset(), stay_cost: float | None = None):
         self.S, self.M = S, len(cells)
         self.num_objects = num_objects
         self.all_found = (1 << num_objects) - 1
         self.dist = dist
         self.reward, self.motion, self.stay_cost_s = reward, motion, stay_cost_s
         self.p_stay = p_stay
+        self.stay_cost = float(reward.step_cost + reward.cost_per_s * stay_cost_s if stay_cost is None else stay_cost)
         ii, jj = np.mgrid[0:S, 0:S]
         self.region = []
         for i, j in cells:
@@ -178,7 +186,7 @@ class GReward(pomdp_py.RewardModel):
             newly = (s2.found & ~s.found).bit_count()
             return (r.r_find_correct * newly if newly else r.r_find_wrong) - r.step_cost
         if a.kind == "stay":
-            return -(r.step_cost + r.cost_per_s * p.stay_cost_s)
+            return -p.stay_cost
         return -p.move_cost(s.node, a.node)
 
 
@@ -288,7 +296,9 @@ class GlobalGreedy:
     name = "greedy"
 
     def __init__(self, hconfig, discount: float, rng: np.random.Generator):
+        self.order = hconfig.greedy_order
         self.last_stats = {"num_sims": 0, "planning_time_s": 0.0, "max_depth": 0, "stopped_early": False}
+        self.last_scores: np.ndarray | None = None  # the places' scores of the last plan (rate or mass)
 
     def plan(self, problem: GlobalProblem, probs, node: int, found: int, detected: int,
              cancel: Callable[[], bool] | None = None) -> GAction:
@@ -297,25 +307,37 @@ class GlobalGreedy:
             return GFIND
         p = np.sum([q for q in probs if q is not None], axis=0).ravel()
         mass = np.array([float(p[np.frombuffer(bytes(r), dtype=np.uint8).astype(bool)].sum()) for r in problem.region])
-        best = int(np.argmax(mass))
-        if mass[node] >= 0.9 * mass[best] or best == node:
-            act = STAY
+        # shortest paths over the graph's (usable) edges from the robot's place: in the model's
+        # move cost (rate; each hop one MoveTo) or in meters (mass)
+        M = problem.M
+        w = np.zeros((M, M))
+        for n in range(M):
+            for a in problem.moves[n]:
+                w[n, a.node] = max(problem.move_cost(n, a.node) if self.order == "rate" else problem.dist[n, a.node], 1e-9)
+        d, pred = shortest_path(w, directed=True, return_predecessors=True, indices=node)
+        if self.order == "rate":
+            travel = d.copy()
+            travel[node] = 0.0
+            score = np.where(np.isfinite(travel),
+                             problem.p_stay * mass / np.maximum(np.where(np.isfinite(travel), travel, 0.0)
+                                                                + problem.stay_cost, 1e-9), 0.0)
+            best = int(np.argmax(score))
+            stay_here = best == node
         else:
-            # next hop along the shortest path over the graph's (usable) edges
-            M = problem.M
-            w = np.zeros((M, M))
-            for n in range(M):
-                for a in problem.moves[n]:
-                    w[n, a.node] = max(problem.dist[n, a.node], 1e-9)
-            d, pred = shortest_path(w, directed=True, return_predecessors=True, indices=node)
-            if not np.isfinite(d[best]):
-                reach = [a.node for a in problem.moves[node]]
-                act = max((GAction("move", m) for m in reach), key=lambda a: mass[a.node], default=STAY)
-            else:
-                hop = best
-                while pred[hop] != node and pred[hop] >= 0:
-                    hop = int(pred[hop])
-                act = GAction("move", int(hop))
+            score = mass
+            best = int(np.argmax(mass))
+            stay_here = mass[node] >= 0.9 * mass[best] or best == node
+        self.last_scores = score
+        if stay_here:
+            act = STAY
+        elif not np.isfinite(d[best]):
+            reach = [a.node for a in problem.moves[node]]
+            act = max((GAction("move", m) for m in reach), key=lambda a: mass[a.node], default=STAY)
+        else:
+            hop = best
+            while pred[hop] != node and pred[hop] >= 0:
+                hop = int(pred[hop])
+            act = GAction("move", int(hop))
         self.last_stats = {"num_sims": 0, "planning_time_s": time.perf_counter() - t0, "max_depth": 0,
                            "stopped_early": False}
         return act

@@ -27,6 +27,17 @@ Phases:
   ``local_exit_fraction`` x its value at entry, or ``local_max_steps`` local actions ran; then
   the local agent is dropped (one local octree at a time) and planning is global again.
 
+The stay model (``hierarchical.stay_model``): the global POMDP prices a stay and says how likely
+it finds a target of the region. ``fixed``: ``step_cost + cost_per_s x stay_cost_s`` and the
+detector's detection probability. ``learned`` (the high-level model of what the low level
+achieves, calibrated on this search): when a local search ends, its cost (the local model's cost of
+every local action: ``step_cost + cost_per_s x`` motion seconds per move, ``step_cost`` per Find)
+and, per target unfound at entry, the detection probability that explains its region's 2D mass
+change, ``q = (m0 - m1) / (m0 (1 - m1))`` (``m0``, ``m1``: the 2D mass of the region at entry and
+at exit, from ``m1 = m0 (1 - q) / (1 - m0 q)``; 1 when it was found; clipped to [0, 1]) are kept;
+the model's stay cost and probability are their means, the fixed values counting as one prior
+search (:meth:`HierarchicalAgent.stay_model`).
+
 Every observation updates the 2D beliefs from the coarse grid's field of view
 (``genmos.planner.global2d``); during local search it also updates the local agent. The clouds
 received are kept once per local-resolution voxel (bounded by the region's volume) to build
@@ -128,6 +139,9 @@ class HierarchicalAgent(AgentSurface):
         self._local_entry: dict[str, float] = {}
         self._local_steps = 0
         self._local_exit = False
+        self._local_cost = 0.0
+        self.stay_costs: list[float] = []  # the cost of every local search completed (learned stay model)
+        self.stay_detections: list[float] = []  # q per (local search, target unfound at its entry)
         self.local_regions: list[tuple[np.ndarray, np.ndarray]] = []  # (center, size) of each local search
         self._planner_config: PlannerConfig | None = None
         self.global_planner = None
@@ -247,9 +261,20 @@ class HierarchicalAgent(AgentSurface):
         g = self.topo
         unfound = set(self._unfound())
         pd = float(np.mean([self._p_detect[j] for j, oid in enumerate(self._ids) if oid in unfound]))
-        return GlobalProblem(self.region.octree_size, g.cells, g.edges, g.dist, self._side_cells, pd,
+        cost, q = self.stay_model(pd)
+        return GlobalProblem(self.region.octree_size, g.cells, g.edges, g.dist, self._side_cells, q,
                              self.config.reward, self.config.motion, self.hconfig.stay_cost_s, len(self._ids),
-                             g.unreachable)
+                             g.unreachable, stay_cost=cost)
+
+    def stay_model(self, p_detect: float) -> tuple[float, float]:
+        """(cost, detection probability) of a stay in the global model (module doc); ``p_detect``:
+        the detector's probability, the fixed model's and the learned model's prior."""
+        r = self.config.reward
+        cost0 = r.step_cost + r.cost_per_s * self.hconfig.stay_cost_s
+        if self.hconfig.stay_model == "fixed":
+            return cost0, p_detect
+        return (float((cost0 + sum(self.stay_costs)) / (1 + len(self.stay_costs))),
+                float((p_detect + sum(self.stay_detections)) / (1 + len(self.stay_detections))))
 
     # --- planning ----------------------------------------------------------------------------
     def plan(self, cancel: Callable[[], bool] | None = None):
@@ -267,6 +292,7 @@ class HierarchicalAgent(AgentSurface):
             planned = self.local.plan(cancel)
             planned.stats = {**planned.stats, "phase": "local"}
             return planned
+
         self._prepare_global()
         found = sum(1 << self._index[oid] for oid in self._found)
         probs = [self.beliefs[oid].p if oid not in self._found else None for oid in self._ids]
@@ -377,6 +403,7 @@ class HierarchicalAgent(AgentSurface):
         self._local_log_z = {oid: float(local.beliefs[oid].log_normalizer) for oid in unfound}
         self._local_box = (lo, hi)
         self._local_steps = 0
+        self._local_cost = 0.0
         self._local_exit = False
         self.local = local
         self._pending = None
@@ -400,6 +427,18 @@ class HierarchicalAgent(AgentSurface):
         return m0 * r / (m0 * r + 1.0 - m0) if m0 < 1.0 else 1.0
 
     def _leave_local(self) -> None:
+        """Drop the local agent; record its cost and per-target detection probability (module doc)."""
+        lo, hi = self._local_box
+        for oid, m0 in self._local_entry.items():
+            if oid in self._found:
+                q = 1.0
+            elif m0 <= 0.0:
+                continue
+            else:
+                m1 = self.level.mass_in(oid, lo, hi)
+                q = (m0 - m1) / (m0 * (1.0 - m1)) if m1 < 1.0 else 0.0
+            self.stay_detections.append(float(np.clip(q, 0.0, 1.0)))
+        self.stay_costs.append(self._local_cost)
         self.local = None
         self._local_exit = False
         self.last_detected = 0
@@ -437,6 +476,10 @@ class HierarchicalAgent(AgentSurface):
             summary = self.local.update(pose, [d for d in dets if d.label in ids],
                                         objects_found=[o for o in found_new if o in ids], action=local_action)
             self._local_steps += 1
+            if isinstance(local_action, PlannedMove):
+                self._local_cost += float(local_action.expected_cost)
+            elif isinstance(local_action, PlannedFind):
+                self._local_cost += float(self.config.reward.step_cost)
         self._found.update(found_new)
         self._pose = pose
         detected = 0

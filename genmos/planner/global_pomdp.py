@@ -27,7 +27,9 @@ most expected finds per cost, ``p_stay x mass(n) / (travel cost(node -> n) + sta
 ``mass(n)`` the unfound targets' belief in n's local region and the travel cost the model's
 MoveTo costs along the cheapest path over the graph's usable edges (the order in which searching boxes minimises the expected cost to find a target in
 classic search theory: largest detection probability x probability / cost first); ``mass`` = the
-place with the most mass (the robot's place when it is within 10% of the best).
+place with the most mass (the robot's place when it is within 10% of the best). Either order
+considers only the places reachable over the usable edges (a place an aborted move marked
+unreachable is no candidate: going for it kept the robot between two of its neighbours).
 """
 
 from __future__ import annotations
@@ -323,16 +325,14 @@ class GlobalGreedy:
                                                                 + problem.stay_cost, 1e-9), 0.0)
             best = int(np.argmax(score))
             stay_here = best == node
-        else:
-            score = mass
-            best = int(np.argmax(mass))
+        else:  # places the robot cannot reach over usable edges (an aborted move) are not candidates
+            score = np.where(np.isfinite(d), mass, -np.inf)
+            score[node] = mass[node]
+            best = int(np.argmax(score))
             stay_here = mass[node] >= 0.9 * mass[best] or best == node
         self.last_scores = score
         if stay_here:
             act = STAY
-        elif not np.isfinite(d[best]):
-            reach = [a.node for a in problem.moves[node]]
-            act = max((GAction("move", m) for m in reach), key=lambda a: mass[a.node], default=STAY)
         else:
             hop = best
             while pred[hop] != node and pred[hop] >= 0:

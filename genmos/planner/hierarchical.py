@@ -39,7 +39,14 @@ the model's stay cost and probability are their means, the fixed values counting
 search (:meth:`HierarchicalAgent.stay_model`).
 
 Every observation updates the 2D beliefs from the coarse grid's field of view
-(``genmos.planner.global2d``); during local search it also updates the local agent. The clouds
+(``genmos.planner.global2d``) outside the local search's columns; during local search it also
+updates the local agent, and the columns the local region covers take the local observation
+projected down instead: ``b'(c) ∝ b(c) L(c)`` with ``L(c)`` the ratio of the local belief's
+unnormalised mass in column ``c`` after to before the update (the local prior holds each column's
+2D mass, so this is the column likelihood of the fine observation under the local prior's
+distribution within the column: 0.1 m occlusion instead of 0.3 m, which would see past a sofa's
+back or into a shelf). The 2D belief inside the footprint, normalised, is then the local belief's
+column marginal. The clouds
 received are kept once per local-resolution voxel (bounded by the region's volume) to build
 local agents. Randomness: one numpy Generator seeded from ``config.seed``.
 """
@@ -61,7 +68,7 @@ from genmos.errors import (
 from genmos.octree._checks import check_cloud
 from genmos.octree.belief import OctreeBelief
 from genmos.octree.camera import FrustumCamera
-from genmos.octree.observation import Detection, build_observations
+from genmos.octree.observation import Detection, VolumetricObservation, build_observations
 from genmos.planner.agent import (
     AgentSurface,
     BeliefVoxels,
@@ -398,6 +405,10 @@ class HierarchicalAgent(AgentSurface):
         local._resample_graph()  # the view graph follows the replaced beliefs
         local.set_planner(self._planner_config)
         local.prepare_planning()  # the region's set-up (view visibility, paths) here, not in the first plan
+        self._local_map = (keys, flat, ok)
+        cols_in = np.zeros(S2 * S2, dtype=bool)
+        cols_in[flat[ok]] = True
+        self._local_cols = cols_in.reshape(S2, S2)
         lo, hi = self.level.footprint_slices(center, size[0])
         self._local_entry = {oid: self.level.mass_in(oid, lo, hi) for oid in unfound}
         self._local_log_z = {oid: float(local.beliefs[oid].log_normalizer) for oid in unfound}
@@ -408,6 +419,26 @@ class HierarchicalAgent(AgentSurface):
         self.local = local
         self._pending = None
         self.local_regions.append((center.copy(), size.copy()))
+
+    def _local_columns(self, oid: str) -> tuple[np.ndarray, float]:
+        """(the local belief's probability per 2D column (S2 * S2,), its log normaliser)."""
+        keys, flat, ok = self._local_map
+        b = self.local.beliefs[oid]
+        pr = b.prob_grid(0)[keys[:, 0], keys[:, 1], keys[:, 2]]
+        S2 = self.region.octree_size
+        return np.bincount(flat[ok], weights=pr[ok], minlength=S2 * S2), float(b.log_normalizer)
+
+    def _project_local(self, oid: str, before: tuple[np.ndarray, float], after: tuple[np.ndarray, float]) -> None:
+        """Multiply the local region's columns of the 2D belief by the local update's column likelihood."""
+        (p0, z0), (p1, z1) = before, after
+        inside = self._local_cols.ravel() & (p0 > 0)
+        lik = np.ones_like(p0)
+        lik[inside] = p1[inside] / p0[inside] * np.exp(z1 - z0)
+        b = self.beliefs[oid]
+        post = b.p * lik.reshape(b.p.shape)
+        total = post.sum()
+        if np.isfinite(total) and total > 0:
+            b.p = post / total
 
     def _check_local_exit(self) -> None:
         loc = self.local
@@ -461,8 +492,15 @@ class HierarchicalAgent(AgentSurface):
             if group:
                 obs.update(build_observations(self.region, self.level.occupancy, group, pose,
                                               [d for d in dets if d.label in group], occlusion=flag))
-        self.level.observe(obs, self.likelihoods)
-        if isinstance(action, PlannedFind):
+        local_ids = [oid for oid in self.local.object_ids if oid not in self._found] if self.local is not None else []
+        if local_ids:  # the local region's columns take the fine observation (module doc), the rest the coarse one
+            keep = {oid: ~self._local_cols[o.keys[:, 0], o.keys[:, 1]] for oid, o in obs.items()}
+            self.level.observe({oid: VolumetricObservation(o.keys[keep[oid]], o.labeled[keep[oid]])
+                                for oid, o in obs.items()}, self.likelihoods)
+            before = {oid: self._local_columns(oid) for oid in local_ids}
+        else:
+            self.level.observe(obs, self.likelihoods)
+        if isinstance(action, PlannedFind) and (self.local is None or _is_global(action)):  # a local Find: the local belief
             for oid in action.object_ids:
                 loc = action.locations_world.get(oid)
                 if oid in found_new or oid in self._found or loc is None:
@@ -476,6 +514,8 @@ class HierarchicalAgent(AgentSurface):
             summary = self.local.update(pose, [d for d in dets if d.label in ids],
                                         objects_found=[o for o in found_new if o in ids], action=local_action)
             self._local_steps += 1
+            for oid in local_ids:
+                self._project_local(oid, before[oid], self._local_columns(oid))
             if isinstance(local_action, PlannedMove):
                 self._local_cost += float(local_action.expected_cost)
             elif isinstance(local_action, PlannedFind):

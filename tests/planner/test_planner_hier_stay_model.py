@@ -195,3 +195,62 @@ def test_stay_model_and_greedy_order_are_validated(bad):
 
     with pytest.raises(InvalidConfigError, match=next(iter(bad))):
         _cfg(**bad)
+
+
+def _wall_cloud():
+    """The floor plus a 0.9 m high, 0.2 m thick bench back at y = 0.6: at 0.3 m cells it fills
+    coarse voxels a 0.1 m look sees past."""
+    xs, ys = np.meshgrid(np.arange(-3.0, 3.0, 0.05), np.arange(-1.5, 1.5, 0.05))
+    floor = np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, -0.02)], 1)
+    bx, by, bz = np.meshgrid(np.arange(-2.6, -1.0, 0.05), np.arange(0.55, 0.75, 0.05), np.arange(0.0, 0.9, 0.05))
+    back = np.stack([bx.ravel(), by.ravel(), bz.ravel()], 1)
+    return np.concatenate([floor, back]).astype(np.float32)
+
+
+def test_local_observations_project_down_exactly_onto_the_local_columns():
+    """During local search the 2D belief of the local region's columns, normalised over them, is the
+    local belief's column marginal (each local look's likelihood per column, independent of the
+    coarse grid); the columns outside keep the coarse update."""
+    agent = HierarchicalAgent(_cfg(local_max_steps=6), _wall_cloud(), START)
+    agent.set_planner(PlannerConfig(num_sims=30))
+    checked = 0
+    for _ in range(40):
+        planned = agent.plan()
+        if isinstance(planned, PlannedStay):
+            agent.update_region(_wall_cloud())
+            agent.update(agent.camera_pose7, [], action=planned)
+        elif isinstance(planned, PlannedMove):
+            agent.update(planned.camera_pose7, [], action=planned)
+        else:
+            agent.update(agent.camera_pose7, [], objects_found=[], action=planned)
+        if agent.phase != "local":
+            continue
+        loc = agent.local
+        keys = np.argwhere(loc.region.region_mask())
+        cols, ok = agent.level.column_of(loc.region.grid_to_world(keys))
+        S2 = agent.region.octree_size
+        for oid in loc.object_ids:
+            p3 = loc.beliefs[oid].prob_grid(0)[keys[:, 0], keys[:, 1], keys[:, 2]]
+            marg = np.bincount(cols[ok, 0] * S2 + cols[ok, 1], weights=p3[ok], minlength=S2 * S2).reshape(S2, S2)
+            inside = marg > 0
+            p2 = agent.beliefs[oid].p
+            assert np.allclose(p2[inside] / p2[inside].sum(), marg[inside] / marg[inside].sum(), rtol=1e-9, atol=1e-15)
+            checked += 1
+        if checked >= 8:
+            break
+    assert checked >= 8
+
+
+@pytest.mark.parametrize("order", ["mass", "rate"])
+def test_greedy_ignores_a_place_marked_unreachable(order):
+    """The most probable place 2 is unreachable (an aborted move): Greedy goes for the best
+    reachable place and stays there instead of shuttling between 0 and 1."""
+    cells = np.array([[0, 0], [0, 3], [0, 7]])
+    dist = np.array([[0.0, 3.0, 7.0], [3.0, 0.0, 4.0], [7.0, 4.0, 0.0]])
+    prob = GlobalProblem(8, cells, np.array([[0, 1], [1, 2]]), dist, 1, 0.9, RewardConfig(),
+                         MotionConfig(linear_speed=0.5), 5.0, 1, unreachable={2}, stay_cost=2.0)
+    probs = _probs(0.05, 0.3, 0.65)
+    g = GlobalGreedy(_hcfg(order), 0.95, np.random.default_rng(0))
+    a = g.plan(prob, probs, node=0, found=0, detected=0)
+    assert a.kind == "move" and a.node == 1
+    assert g.plan(prob, probs, node=1, found=0, detected=0) is STAY

@@ -440,6 +440,12 @@ class HierarchicalConfig(_Strict):
         "searches completed so far (stay_cost_s and the detector's probability count as one prior search); fixed = "
         "stay_cost_s and the detector's probability",
     )
+    local_projection: Literal["fine", "coarse"] = Field(
+        "fine",
+        description="how a local search's observations update the 2D belief of the local region's columns: fine = the "
+        "local belief's column likelihood (0.1 m occlusion, the local prior's height distribution); coarse = the coarse "
+        "field of view, like every other column",
+    )
     greedy_order: Literal["mass", "rate"] = Field(
         "mass",
         description="Greedy's next place: rate = the most expected finds per cost (stay's detection probability x the "

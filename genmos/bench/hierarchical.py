@@ -47,6 +47,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="local octree size (cells per side; 64 at 0.1 m: a 6.4 m local region, about twice the camera's 3 m reach)")
     p.add_argument("--global-res", type=float, default=0.3, help="2D global cell, m")
     p.add_argument("--num-sims", type=int, default=200, help="POUCT simulations per plan (both levels)")
+    p.add_argument("--hierarchical", dest="hier_keys", default="{}",
+                   help='JSON object of further hierarchical.* keys for both hierarchical methods, e.g. {"local_projection": "coarse"}')
     p.add_argument("--clock", choices=("cpu", "wall"), default="cpu",
                    help="how planning + update time is counted in the budget (cpu: this process's CPU seconds, load-independent)")
     p.add_argument("--max-wall-s", type=float, default=None, help="start no new trial after this many wall seconds")
@@ -90,7 +92,7 @@ def _spec(method: str, scene, args):
         res = math.ceil(max(scene.region_size) / 128 / 0.005) * 0.005
         return TrialSpec(planner="pouct", prior="occupancy", res=res, octree_size=128,
                          planner_params={"num_sims": args.num_sims}, max_steps=400, clock=args.clock)
-    h = {"num_sims": args.num_sims, "global_res": args.global_res,
+    h = {**json.loads(getattr(args, "hier_keys", "{}") or "{}"), "num_sims": args.num_sims, "global_res": args.global_res,
          "planner": "greedy" if method == "hierarchical-greedy" else "pouct"}
     return TrialSpec(planner="pouct", prior="occupancy", res=args.res, octree_size=args.local_octree,
                      planner_params={"num_sims": args.num_sims}, hierarchical=h, region_step=args.global_res,
@@ -197,6 +199,13 @@ def run(args) -> int:
     from genmos.server import ServerSettings, create_server
     from genmos.sim.scene import load_scene
 
+    try:
+        extra = json.loads(args.hier_keys)
+    except json.JSONDecodeError as e:
+        extra = e
+    if not isinstance(extra, dict):
+        print(f"--hierarchical: a JSON object of hierarchical.* keys, got {args.hier_keys!r}", file=sys.stderr)
+        return 2
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     bad = sorted(set(methods) - set(METHODS))
     if bad:

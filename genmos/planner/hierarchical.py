@@ -46,7 +46,7 @@ unnormalised mass in column ``c`` after to before the update (the local prior ho
 2D mass, so this is the column likelihood of the fine observation under the local prior's
 distribution within the column: 0.1 m occlusion instead of 0.3 m, which would see past a sofa's
 back or into a shelf). The 2D belief inside the footprint, normalised, is then the local belief's
-column marginal. The clouds
+column marginal. ``hierarchical.local_projection: coarse`` keeps the coarse update there too. The clouds
 received are kept once per local-resolution voxel (bounded by the region's volume) to build
 local agents. Randomness: one numpy Generator seeded from ``config.seed``.
 """
@@ -492,7 +492,8 @@ class HierarchicalAgent(AgentSurface):
             if group:
                 obs.update(build_observations(self.region, self.level.occupancy, group, pose,
                                               [d for d in dets if d.label in group], occlusion=flag))
-        local_ids = [oid for oid in self.local.object_ids if oid not in self._found] if self.local is not None else []
+        local_ids = ([oid for oid in self.local.object_ids if oid not in self._found]
+                     if self.local is not None and self.hconfig.local_projection == "fine" else [])
         if local_ids:  # the local region's columns take the fine observation (module doc), the rest the coarse one
             keep = {oid: ~self._local_cols[o.keys[:, 0], o.keys[:, 1]] for oid, o in obs.items()}
             self.level.observe({oid: VolumetricObservation(o.keys[keep[oid]], o.labeled[keep[oid]])
@@ -500,7 +501,7 @@ class HierarchicalAgent(AgentSurface):
             before = {oid: self._local_columns(oid) for oid in local_ids}
         else:
             self.level.observe(obs, self.likelihoods)
-        if isinstance(action, PlannedFind) and (self.local is None or _is_global(action)):  # a local Find: the local belief
+        if isinstance(action, PlannedFind) and not (local_ids and not _is_global(action)):  # a local Find: the local belief
             for oid in action.object_ids:
                 loc = action.locations_world.get(oid)
                 if oid in found_new or oid in self._found or loc is None:

@@ -254,3 +254,35 @@ def test_greedy_ignores_a_place_marked_unreachable(order):
     a = g.plan(prob, probs, node=0, found=0, detected=0)
     assert a.kind == "move" and a.node == 1
     assert g.plan(prob, probs, node=1, found=0, detected=0) is STAY
+
+
+def test_coarse_local_projection_updates_the_local_columns_like_the_global_level():
+    """local_projection: coarse: during local search the 2D belief takes exactly the coarse update
+    (a second GlobalLevel fed the same poses, in the test, is the reference)."""
+    from genmos.octree.observation import build_observations
+    from genmos.planner.global2d import GlobalLevel
+
+    cfg = _cfg(local_projection="coarse", local_max_steps=4)
+    agent = HierarchicalAgent(cfg, _wall_cloud(), START)
+    agent.set_planner(PlannerConfig(num_sims=30))
+    ref = GlobalLevel(cfg, _wall_cloud())
+    local_steps = 0
+    for _ in range(25):
+        planned = agent.plan()
+        if isinstance(planned, PlannedStay):
+            agent.update_region(_wall_cloud())
+            ref.insert(_wall_cloud())
+            pose = agent.camera_pose7
+        elif isinstance(planned, PlannedMove):
+            pose = planned.camera_pose7
+        else:
+            pose = agent.camera_pose7
+        local_steps += agent.phase == "local"
+        unfound = [o for o in agent.object_ids if o not in agent.found]
+        obs = build_observations(ref.region, ref.occupancy, {o: agent.cameras[o] for o in unfound}, pose, [],
+                                 occlusion=True)
+        ref.observe(obs, agent.likelihoods)
+        agent.update(pose, [], objects_found=[], action=planned)
+        for oid in unfound:
+            assert np.allclose(agent.beliefs[oid].p, ref.beliefs[oid].p, rtol=1e-9, atol=1e-15)
+    assert local_steps >= 3

@@ -434,8 +434,8 @@ class HierarchicalConfig(_Strict):
         description="leave the local search when every unfound target's probability of being in it fell below this x its value at entry",
     )
     local_max_steps: Int = Field(15, ge=1, le=10000, description="local steps at most before control returns to the global level")
-    stay_model: Literal["learned", "fixed"] = Field(
-        "learned",
+    stay_model: Literal["fixed", "learned"] = Field(
+        "fixed",
         description="the global model's stay: learned = its cost and detection probability are the means over the local "
         "searches completed so far (stay_cost_s and the detector's probability count as one prior search); fixed = "
         "stay_cost_s and the detector's probability",

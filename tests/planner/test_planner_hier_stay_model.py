@@ -158,7 +158,7 @@ def _run_local_searches(agent, n_searches, max_steps=60):
 
 
 def test_learned_stay_model_is_the_mean_of_the_local_searches_with_the_fixed_prior():
-    agent = HierarchicalAgent(_cfg(), _cloud(), START)
+    agent = HierarchicalAgent(_cfg(stay_model="learned"), _cloud(), START)
     agent.set_planner(PlannerConfig(num_sims=30))
     pd = 0.9 * 0.9  # not used by the reference below except as the prior
     cost0 = agent.config.reward.step_cost + agent.config.reward.cost_per_s * 4.0

@@ -27,8 +27,26 @@ Phases:
   ``local_exit_fraction`` x its value at entry, or ``local_max_steps`` local actions ran; then
   the local agent is dropped (one local octree at a time) and planning is global again.
 
+The stay model (``hierarchical.stay_model``): the global POMDP prices a stay and says how likely
+it finds a target of the region. ``fixed``: ``step_cost + cost_per_s x stay_cost_s`` and the
+detector's detection probability. ``learned`` (the high-level model of what the low level
+achieves, calibrated on this search): when a local search ends, its cost (the local model's cost of
+every local action: ``step_cost + cost_per_s x`` motion seconds per move, ``step_cost`` per Find)
+and, per target unfound at entry, the detection probability that explains its region's 2D mass
+change, ``q = (m0 - m1) / (m0 (1 - m1))`` (``m0``, ``m1``: the 2D mass of the region at entry and
+at exit, from ``m1 = m0 (1 - q) / (1 - m0 q)``; 1 when it was found; clipped to [0, 1]) are kept;
+the model's stay cost and probability are their means, the fixed values counting as one prior
+search (:meth:`HierarchicalAgent.stay_model`).
+
 Every observation updates the 2D beliefs from the coarse grid's field of view
-(``genmos.planner.global2d``); during local search it also updates the local agent. The clouds
+(``genmos.planner.global2d``) outside the local search's columns; during local search it also
+updates the local agent, and the columns the local region covers take the local observation
+projected down instead: ``b'(c) ∝ b(c) L(c)`` with ``L(c)`` the ratio of the local belief's
+unnormalised mass in column ``c`` after to before the update (the local prior holds each column's
+2D mass, so this is the column likelihood of the fine observation under the local prior's
+distribution within the column: 0.1 m occlusion instead of 0.3 m, which would see past a sofa's
+back or into a shelf). The 2D belief inside the footprint, normalised, is then the local belief's
+column marginal. ``hierarchical.local_projection: coarse`` keeps the coarse update there too. The clouds
 received are kept once per local-resolution voxel (bounded by the region's volume) to build
 local agents. Randomness: one numpy Generator seeded from ``config.seed``.
 """
@@ -50,7 +68,7 @@ from genmos.errors import (
 from genmos.octree._checks import check_cloud
 from genmos.octree.belief import OctreeBelief
 from genmos.octree.camera import FrustumCamera
-from genmos.octree.observation import Detection, build_observations
+from genmos.octree.observation import Detection, VolumetricObservation, build_observations
 from genmos.planner.agent import (
     AgentSurface,
     BeliefVoxels,
@@ -128,6 +146,9 @@ class HierarchicalAgent(AgentSurface):
         self._local_entry: dict[str, float] = {}
         self._local_steps = 0
         self._local_exit = False
+        self._local_cost = 0.0
+        self.stay_costs: list[float] = []  # the cost of every local search completed (learned stay model)
+        self.stay_detections: list[float] = []  # q per (local search, target unfound at its entry)
         self.local_regions: list[tuple[np.ndarray, np.ndarray]] = []  # (center, size) of each local search
         self._planner_config: PlannerConfig | None = None
         self.global_planner = None
@@ -247,9 +268,20 @@ class HierarchicalAgent(AgentSurface):
         g = self.topo
         unfound = set(self._unfound())
         pd = float(np.mean([self._p_detect[j] for j, oid in enumerate(self._ids) if oid in unfound]))
-        return GlobalProblem(self.region.octree_size, g.cells, g.edges, g.dist, self._side_cells, pd,
+        cost, q = self.stay_model(pd)
+        return GlobalProblem(self.region.octree_size, g.cells, g.edges, g.dist, self._side_cells, q,
                              self.config.reward, self.config.motion, self.hconfig.stay_cost_s, len(self._ids),
-                             g.unreachable)
+                             g.unreachable, stay_cost=cost)
+
+    def stay_model(self, p_detect: float) -> tuple[float, float]:
+        """(cost, detection probability) of a stay in the global model (module doc); ``p_detect``:
+        the detector's probability, the fixed model's and the learned model's prior."""
+        r = self.config.reward
+        cost0 = r.step_cost + r.cost_per_s * self.hconfig.stay_cost_s
+        if self.hconfig.stay_model == "fixed":
+            return cost0, p_detect
+        return (float((cost0 + sum(self.stay_costs)) / (1 + len(self.stay_costs))),
+                float((p_detect + sum(self.stay_detections)) / (1 + len(self.stay_detections))))
 
     # --- planning ----------------------------------------------------------------------------
     def plan(self, cancel: Callable[[], bool] | None = None):
@@ -267,6 +299,7 @@ class HierarchicalAgent(AgentSurface):
             planned = self.local.plan(cancel)
             planned.stats = {**planned.stats, "phase": "local"}
             return planned
+
         self._prepare_global()
         found = sum(1 << self._index[oid] for oid in self._found)
         probs = [self.beliefs[oid].p if oid not in self._found else None for oid in self._ids]
@@ -372,15 +405,40 @@ class HierarchicalAgent(AgentSurface):
         local._resample_graph()  # the view graph follows the replaced beliefs
         local.set_planner(self._planner_config)
         local.prepare_planning()  # the region's set-up (view visibility, paths) here, not in the first plan
+        self._local_map = (keys, flat, ok)
+        cols_in = np.zeros(S2 * S2, dtype=bool)
+        cols_in[flat[ok]] = True
+        self._local_cols = cols_in.reshape(S2, S2)
         lo, hi = self.level.footprint_slices(center, size[0])
         self._local_entry = {oid: self.level.mass_in(oid, lo, hi) for oid in unfound}
         self._local_log_z = {oid: float(local.beliefs[oid].log_normalizer) for oid in unfound}
         self._local_box = (lo, hi)
         self._local_steps = 0
+        self._local_cost = 0.0
         self._local_exit = False
         self.local = local
         self._pending = None
         self.local_regions.append((center.copy(), size.copy()))
+
+    def _local_columns(self, oid: str) -> tuple[np.ndarray, float]:
+        """(the local belief's probability per 2D column (S2 * S2,), its log normaliser)."""
+        keys, flat, ok = self._local_map
+        b = self.local.beliefs[oid]
+        pr = b.prob_grid(0)[keys[:, 0], keys[:, 1], keys[:, 2]]
+        S2 = self.region.octree_size
+        return np.bincount(flat[ok], weights=pr[ok], minlength=S2 * S2), float(b.log_normalizer)
+
+    def _project_local(self, oid: str, before: tuple[np.ndarray, float], after: tuple[np.ndarray, float]) -> None:
+        """Multiply the local region's columns of the 2D belief by the local update's column likelihood."""
+        (p0, z0), (p1, z1) = before, after
+        inside = self._local_cols.ravel() & (p0 > 0)
+        lik = np.ones_like(p0)
+        lik[inside] = p1[inside] / p0[inside] * np.exp(z1 - z0)
+        b = self.beliefs[oid]
+        post = b.p * lik.reshape(b.p.shape)
+        total = post.sum()
+        if np.isfinite(total) and total > 0:
+            b.p = post / total
 
     def _check_local_exit(self) -> None:
         loc = self.local
@@ -400,6 +458,18 @@ class HierarchicalAgent(AgentSurface):
         return m0 * r / (m0 * r + 1.0 - m0) if m0 < 1.0 else 1.0
 
     def _leave_local(self) -> None:
+        """Drop the local agent; record its cost and per-target detection probability (module doc)."""
+        lo, hi = self._local_box
+        for oid, m0 in self._local_entry.items():
+            if oid in self._found:
+                q = 1.0
+            elif m0 <= 0.0:
+                continue
+            else:
+                m1 = self.level.mass_in(oid, lo, hi)
+                q = (m0 - m1) / (m0 * (1.0 - m1)) if m1 < 1.0 else 0.0
+            self.stay_detections.append(float(np.clip(q, 0.0, 1.0)))
+        self.stay_costs.append(self._local_cost)
         self.local = None
         self._local_exit = False
         self.last_detected = 0
@@ -422,8 +492,16 @@ class HierarchicalAgent(AgentSurface):
             if group:
                 obs.update(build_observations(self.region, self.level.occupancy, group, pose,
                                               [d for d in dets if d.label in group], occlusion=flag))
-        self.level.observe(obs, self.likelihoods)
-        if isinstance(action, PlannedFind):
+        local_ids = ([oid for oid in self.local.object_ids if oid not in self._found]
+                     if self.local is not None and self.hconfig.local_projection == "fine" else [])
+        if local_ids:  # the local region's columns take the fine observation (module doc), the rest the coarse one
+            keep = {oid: ~self._local_cols[o.keys[:, 0], o.keys[:, 1]] for oid, o in obs.items()}
+            self.level.observe({oid: VolumetricObservation(o.keys[keep[oid]], o.labeled[keep[oid]])
+                                for oid, o in obs.items()}, self.likelihoods)
+            before = {oid: self._local_columns(oid) for oid in local_ids}
+        else:
+            self.level.observe(obs, self.likelihoods)
+        if isinstance(action, PlannedFind) and not (local_ids and not _is_global(action)):  # a local Find: the local belief
             for oid in action.object_ids:
                 loc = action.locations_world.get(oid)
                 if oid in found_new or oid in self._found or loc is None:
@@ -437,6 +515,12 @@ class HierarchicalAgent(AgentSurface):
             summary = self.local.update(pose, [d for d in dets if d.label in ids],
                                         objects_found=[o for o in found_new if o in ids], action=local_action)
             self._local_steps += 1
+            for oid in local_ids:
+                self._project_local(oid, before[oid], self._local_columns(oid))
+            if isinstance(local_action, PlannedMove):
+                self._local_cost += float(local_action.expected_cost)
+            elif isinstance(local_action, PlannedFind):
+                self._local_cost += float(self.config.reward.step_cost)
         self._found.update(found_new)
         self._pose = pose
         detected = 0

@@ -10,8 +10,9 @@ import itertools
 
 import numpy as np
 import pytest
+from hier_scene import START, hier_config, hier_data, wall_cloud
 
-from genmos.config import AgentConfig, MotionConfig, PlannerConfig, RewardConfig, load_agent_config
+from genmos.config import AgentConfig, MotionConfig, PlannerConfig, RewardConfig
 from genmos.errors import InvalidInputError, UnknownObjectError
 from genmos.octree.observation import Detection
 from genmos.planner.agent import PlannedFind, PlannedMove
@@ -34,36 +35,6 @@ from genmos.planner.hierarchical import HierarchicalAgent, PlannedStay
 STATS_KEYS = {"num_sims", "planning_time_s", "max_depth", "stopped_early"}
 
 
-def _data(**h):
-    return {
-        "objects": [{"id": "a", "size": 0.1}, {"id": "b", "size": 0.1}],
-        "search": "hierarchical",
-        "search_region": {"region_size": [6.0, 3.0, 1.2], "center": [0.0, 0.0, 0.55], "octree_size": 16,
-                          "res": 0.1},
-        "hierarchical": {"global_res": 0.3, "num_sims": 60, "num_places": 6, "place_sep": 0.9,
-                         "camera_height": 0.9, **h},
-        "detectors": {"a": {"far": 1.6, "true_positive": 0.9}, "b": {"far": 1.6, "true_positive": 0.9}},
-        "planner": {"num_sims": 40},
-    }
-
-
-def _cfg(**h):
-    return load_agent_config(_data(**h))
-
-
-def _cloud():
-    """A floor and a wall at x = 0 with a doorway at |y| < 0.45."""
-    xs, ys = np.meshgrid(np.arange(-3.0, 3.0, 0.1), np.arange(-1.5, 1.5, 0.1))
-    floor = np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, -0.02)], 1)
-    wy, wz = np.meshgrid(np.arange(-1.5, 1.5, 0.05), np.arange(0.0, 1.1, 0.05))
-    keep = np.abs(wy.ravel()) > 0.45
-    wall = np.stack([np.zeros(keep.sum()), wy.ravel()[keep], wz.ravel()[keep]], 1)
-    return np.concatenate([floor, wall]).astype(np.float32)
-
-
-START = np.array([-2.0, -0.5, 0.9, 0.0, 0.0, 0.0, 1.0])
-
-
 def _column_center(level, i, j, z):
     """World center of column (i, j) at height z, by hand: the grid is axis-aligned, S cells of res
     centred on the region's center."""
@@ -74,7 +45,7 @@ def _column_center(level, i, j, z):
 # --- the 2D belief's box helpers ----------------------------------------------------------------------
 def test_scale_box_and_mass_in_equal_loops_over_the_columns():
     rng = np.random.default_rng(0)
-    level = GlobalLevel(_cfg(), _cloud())
+    level = GlobalLevel(hier_config(), wall_cloud())
     S = level.region.octree_size
     b = level.beliefs["a"]
     b.p = Belief2D(rng.random((S, S)), level.column_mask).p
@@ -96,7 +67,7 @@ def test_scale_box_and_mass_in_equal_loops_over_the_columns():
 def test_footprint_slices_cover_the_columns_the_square_overlaps():
     """lo / hi: the columns whose cells overlap the open square of ``side`` around the point, clipped to
     the grid; a square edge on a column boundary does not take the next column."""
-    level = GlobalLevel(_cfg(), _cloud())
+    level = GlobalLevel(hier_config(), wall_cloud())
     S, res = level.region.octree_size, level.res
     origin = level.region.center[:2] - S / 2 * res
 
@@ -123,10 +94,10 @@ def test_footprint_slices_cover_the_columns_the_square_overlaps():
 
 
 def test_a_groundtruth_prior_puts_the_2d_mass_on_its_column():
-    data = _data()
+    data = hier_data()
     pos = {"a": [1.05, 0.5, 0.3], "b": [-2.9, -1.45, 1.1]}
     data["objects"] = [{"id": k, "size": 0.1, "prior": {"type": "groundtruth", "position": v}} for k, v in pos.items()]
-    level = GlobalLevel(AgentConfig.model_validate(data), _cloud())
+    level = GlobalLevel(AgentConfig.model_validate(data), wall_cloud())
     S, res = level.region.octree_size, level.res
     origin = level.region.center[:2] - S / 2 * res
     for oid, xyz in pos.items():
@@ -183,7 +154,7 @@ def test_gbelief_draws_found_targets_at_column_0_and_the_others_from_their_belie
 
 
 def test_planners_report_the_3d_planners_stats_keys_before_and_after_planning():
-    h = _cfg().hierarchical
+    h = hier_config().hierarchical
     p = _problem()
     probs = [np.full((8, 8), 1.0 / 64)]
     for cls in (GlobalGreedy, GlobalPOUCT):
@@ -197,7 +168,7 @@ def test_greedy_with_the_best_place_cut_off_moves_to_the_best_reachable_neighbou
     """Place 2 holds the most belief but its only way in, place 1, is unreachable: the move goes to the
     neighbour with the most belief among the usable ones; with no usable neighbour, a stay."""
     cells = ((1, 1), (1, 4), (6, 6), (4, 1))
-    h = _cfg().hierarchical
+    h = hier_config().hierarchical
     q = np.zeros((8, 8))
     q[6, 6], q[4, 1], q[1, 5] = 0.6, 0.3, 0.1  # place 2's region, place 3's, place 1's
     p = _problem(cells=cells, edges=((0, 1), (0, 3), (1, 2)), unreachable={1})
@@ -210,7 +181,7 @@ def test_greedy_with_the_best_place_cut_off_moves_to_the_best_reachable_neighbou
 # --- the agent's report surface --------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def agent():
-    ag = HierarchicalAgent(_cfg(), _cloud(), START)
+    ag = HierarchicalAgent(hier_config(), wall_cloud(), START)
     rng = np.random.default_rng(4)
     mask = ag.level.column_mask
     ag.beliefs["a"].p = Belief2D(rng.random(mask.shape), mask).p
@@ -248,7 +219,7 @@ def test_object_beliefs_top_k_threshold_and_level_against_a_dense_ranking(agent)
 
 
 def test_object_beliefs_top_k_breaks_ties_in_flat_order():
-    ag = HierarchicalAgent(_cfg(), _cloud(), START)
+    ag = HierarchicalAgent(hier_config(), wall_cloud(), START)
     mask = ag.level.column_mask
     vals = np.random.default_rng(1).integers(1, 4, size=mask.shape).astype(float)  # three values: many ties
     ag.beliefs["a"].p = Belief2D(vals, mask).p
@@ -292,7 +263,7 @@ def test_robot_state_reports_the_pose_found_and_the_places_at_camera_height(agen
 
 
 def _agent(planner="greedy", **h):
-    ag = HierarchicalAgent(_cfg(planner=planner, **h), _cloud(), START)
+    ag = HierarchicalAgent(hier_config(planner=planner, **h), wall_cloud(), START)
     ag.set_planner(PlannerConfig(num_sims=40))
     return ag
 
@@ -353,12 +324,12 @@ def test_the_local_agent_keeps_the_reach_box_within_its_footprint_and_spreads_a_
     """A stay builds the local agent: its reach box is the configured one cut to the local square's
     footprint (x, y; z kept), a target with no 2D mass in the square gets a uniform local prior, and
     the update's summary reports 0 labeled cells for a target the local agent does not search."""
-    data = _data(planner="greedy")
+    data = hier_data(planner="greedy")
     data["view_graph"] = {"reach_min": [-2.9, -1.4, 0.4], "reach_max": [-0.2, 1.4, 1.1]}
     data["objects"][1]["prior"] = {"type": "groundtruth", "position": [2.5, 1.2, 0.3]}  # far from START
     data["objects"].append({"id": "c", "size": 0.1, "prior": {"type": "groundtruth", "position": [-1.8, -0.4, 0.3]}})
     data["detectors"]["c"] = {"far": 1.6, "true_positive": 0.9}  # c's column at the robot's place: a stay there
-    ag = HierarchicalAgent(AgentConfig.model_validate(data), _cloud(), START)
+    ag = HierarchicalAgent(AgentConfig.model_validate(data), wall_cloud(), START)
     ag.set_planner(PlannerConfig(num_sims=40))
     target = np.array([-1.2, -0.5, 0.5])
     ag.update(START, [Detection("a", 1.0, target, np.array([0, 0, 0, 1.0]), np.array([0.1, 0.1, 0.1]))])
@@ -372,7 +343,7 @@ def test_the_local_agent_keeps_the_reach_box_within_its_footprint_and_spreads_a_
             break
         ag.update(planned.camera_pose7, [], action=planned)
     assert stay is not None
-    ag.update_region(_cloud())
+    ag.update_region(wall_cloud())
     loc = ag.local
     assert ag.phase == "local" and loc.object_ids == ["b", "c"]
     lo, hi = stay.center_world - stay.size_m / 2, stay.center_world + stay.size_m / 2

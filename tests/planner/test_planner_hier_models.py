@@ -7,13 +7,13 @@ a ProcessObservation's camera warnings, and local search continuing after a plai
 
 from __future__ import annotations
 
-import heapq
 import itertools
 
 import numpy as np
 import pytest
+from hier_scene import START, floor_dijkstra, hier_config, hier_data, wall_cloud
 from scipy.spatial.transform import Rotation
-from test_planner_hier_contracts import START, _agent, _cfg, _cloud, _data
+from test_planner_hier_contracts import _agent
 from test_planner_topo_contracts import _edges_ref
 
 from genmos.config import AgentConfig, MotionConfig, RewardConfig
@@ -58,7 +58,7 @@ def test_a_places_region_is_the_square_of_side_cells_around_it(side):
 
 
 def test_greedy_stays_when_its_place_holds_90_percent_of_the_best():
-    h = _cfg().hierarchical
+    h = hier_config().hierarchical
     p = _problem([(2, 2), (2, 8)], [(0, 1)])
     for here, there, want in [(0.46, 0.5, "stay"), (0.44, 0.5, "move")]:
         q = np.zeros((12, 12))
@@ -68,33 +68,12 @@ def test_greedy_stays_when_its_place_holds_90_percent_of_the_best():
 
 
 def test_global_pouct_runs_exactly_num_sims_and_reports_nothing_before():
-    h = _cfg(num_sims=100).hierarchical
+    h = hier_config(num_sims=100).hierarchical
     pl = GlobalPOUCT(h, 0.95, np.random.default_rng(0))
     assert pl.last_stats == {"num_sims": 0, "planning_time_s": 0.0, "max_depth": 0, "stopped_early": False}
     p = _problem([(2, 2), (2, 8)], [(0, 1)])
     pl.plan(p, [np.full((12, 12), 1 / 144)], node=0, found=0, detected=0)
     assert pl.last_stats["num_sims"] == 100 and pl.last_stats["stopped_early"] is False
-
-
-def _dijkstra(free, start, res):
-    S = free.shape[0]
-    dist = np.full(free.shape, np.inf)
-    dist[start] = 0.0
-    heap = [(0.0, start)]
-    while heap:
-        d, (i, j) = heapq.heappop(heap)
-        if d > dist[i, j]:
-            continue
-        for di, dj in itertools.product((-1, 0, 1), repeat=2):
-            a, c = i + di, j + dj
-            if (di, dj) == (0, 0) or not (0 <= a < S and 0 <= c < S) or not free[a, c]:
-                continue
-            if di and dj and not (free[i + di, j] and free[i, j + dj]):
-                continue
-            if d + res * np.hypot(di, dj) < dist[a, c] - 1e-12:
-                dist[a, c] = d + res * np.hypot(di, dj)
-                heapq.heappush(heap, (dist[a, c], (a, c)))
-    return dist
 
 
 @pytest.mark.parametrize("M", [2, 3, 5])
@@ -104,7 +83,7 @@ def test_place_path_lengths_equal_a_reference_dijkstra(M):
     cells = np.argwhere(free)[rng.choice(int(free.sum()), size=M, replace=False)]
     d = _pairwise_paths(free, cells, 0.3)
     for a in range(M):
-        ref = _dijkstra(free, tuple(cells[a]), 0.3)
+        ref = floor_dijkstra(free, tuple(cells[a]), 0.3)
         assert d[a, a] == 0.0
         for b in range(M):
             if a != b:
@@ -122,9 +101,9 @@ def test_the_sampled_graphs_edges_follow_the_rule_on_its_path_lengths():
 
 
 def test_the_agents_cameras_are_the_detectors():
-    data = _data()
+    data = hier_data()
     data["detectors"]["a"] = {"far": 1.6, "near": 0.35, "fov_deg": 70.0, "aspect": 1.25, "true_positive": 0.9}
-    ag = HierarchicalAgent(AgentConfig.model_validate(data), _cloud(), START)
+    ag = HierarchicalAgent(AgentConfig.model_validate(data), wall_cloud(), START)
     assert ag.cameras["a"] == FrustumCamera(fov_deg=70.0, aspect=1.25, near=0.35, far=1.6)
 
 
@@ -158,7 +137,7 @@ def test_local_search_goes_on_after_a_local_update_and_reports_the_local_view():
             break
         ag.update(planned.camera_pose7, [], action=planned)
     assert isinstance(planned, PlannedStay)
-    ag.update_region(_cloud())
+    ag.update_region(wall_cloud())
     loc = ag.local
     s = ag.update(ag.camera_pose7, [], action=planned)
     vis, _ = loc.cameras["a"].visible_keys(loc.region, loc.occupancy, ag.camera_pose7)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hier_scene import START, floor_cloud, hier_config
 
 from genmos.config import MotionConfig, PlannerConfig, RewardConfig, load_agent_config
 from genmos.planner.agent import PlannedFind, PlannedMove
@@ -105,25 +106,7 @@ def test_global_pouct_prefers_a_stay_cheap_enough_for_its_detection_probability(
 
 # --- the learned stay model in the agent -----------------------------------------------------------
 def _cfg(**h):
-    return load_agent_config({
-        "objects": [{"id": "a", "size": 0.1}, {"id": "b", "size": 0.1}],
-        "search": "hierarchical",
-        "search_region": {"region_size": [6.0, 3.0, 1.2], "center": [0.0, 0.0, 0.55], "octree_size": 16,
-                          "res": 0.1},
-        "hierarchical": {"global_res": 0.3, "num_sims": 60, "num_places": 6, "place_sep": 0.9,
-                         "camera_height": 0.9, "local_max_steps": 3, "stay_cost_s": 4.0, **h},
-        "detectors": {"a": {"far": 1.6, "true_positive": 0.9}, "b": {"far": 1.6, "true_positive": 0.9}},
-        "planner": {"num_sims": 40},
-    })
-
-
-def _cloud():
-    xs, ys = np.meshgrid(np.arange(-3.0, 3.0, 0.1), np.arange(-1.5, 1.5, 0.1))
-    floor = np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, -0.02)], 1)
-    return floor.astype(np.float32)
-
-
-START = np.array([-2.0, -0.5, 0.9, 0.0, 0.0, 0.0, 1.0])
+    return hier_config(**{"local_max_steps": 3, "stay_cost_s": 4.0, **h})
 
 
 def _run_local_searches(agent, n_searches, max_steps=60):
@@ -140,7 +123,7 @@ def _run_local_searches(agent, n_searches, max_steps=60):
             if len(searches) >= n_searches:
                 return searches
         if isinstance(planned, PlannedStay):
-            agent.update_region(_cloud())
+            agent.update_region(floor_cloud())
             lo, hi = agent.level.footprint_slices(planned.center_world, planned.size_m[0])
             cur = {"box": (lo, hi), "m0": {oid: agent.level.mass_in(oid, lo, hi) for oid in agent.local.object_ids},
                    "cost": 0.0}
@@ -158,7 +141,7 @@ def _run_local_searches(agent, n_searches, max_steps=60):
 
 
 def test_learned_stay_model_is_the_mean_of_the_local_searches_with_the_fixed_prior():
-    agent = HierarchicalAgent(_cfg(stay_model="learned"), _cloud(), START)
+    agent = HierarchicalAgent(_cfg(stay_model="learned"), floor_cloud(), START)
     agent.set_planner(PlannerConfig(num_sims=30))
     pd = 0.9 * 0.9  # not used by the reference below except as the prior
     cost0 = agent.config.reward.step_cost + agent.config.reward.cost_per_s * 4.0
@@ -181,7 +164,7 @@ def test_learned_stay_model_is_the_mean_of_the_local_searches_with_the_fixed_pri
 
 
 def test_fixed_stay_model_ignores_the_local_searches():
-    agent = HierarchicalAgent(_cfg(stay_model="fixed"), _cloud(), START)
+    agent = HierarchicalAgent(_cfg(stay_model="fixed"), floor_cloud(), START)
     agent.set_planner(PlannerConfig(num_sims=30))
     _run_local_searches(agent, 1)
     assert len(agent.stay_costs) == 1

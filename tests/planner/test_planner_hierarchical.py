@@ -4,11 +4,11 @@ cases, the hierarchical agent's phases and its local prior."""
 
 from __future__ import annotations
 
-import heapq
 import itertools
 
 import numpy as np
 import pytest
+from hier_scene import START, floor_dijkstra, hier_config, wall_cloud
 
 from genmos.config import PlannerConfig, load_agent_config
 from genmos.errors import (
@@ -24,32 +24,6 @@ from genmos.planner.global2d import Belief2D, GlobalLevel
 from genmos.planner.global_pomdp import GFIND, STAY, GlobalGreedy, GlobalPOUCT, GlobalProblem
 from genmos.planner.hierarchical import HierarchicalAgent, PlannedStay
 from genmos.planner.topo_graph import footprint_mass, reachable_from, sample_topo_graph
-
-
-def _cfg(**h):
-    return load_agent_config({
-        "objects": [{"id": "a", "size": 0.1}, {"id": "b", "size": 0.1}],
-        "search": "hierarchical",
-        "search_region": {"region_size": [6.0, 3.0, 1.2], "center": [0.0, 0.0, 0.55], "octree_size": 16,
-                          "res": 0.1},
-        "hierarchical": {"global_res": 0.3, "num_sims": 60, "num_places": 6, "place_sep": 0.9,
-                         "camera_height": 0.9, **h},
-        "detectors": {"a": {"far": 1.6, "true_positive": 0.9}, "b": {"far": 1.6, "true_positive": 0.9}},
-        "planner": {"num_sims": 40},
-    })
-
-
-def _cloud():
-    xs, ys = np.meshgrid(np.arange(-3.0, 3.0, 0.1), np.arange(-1.5, 1.5, 0.1))
-    floor = np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, -0.02)], 1)
-    # a wall at x = 0 with a doorway at y in [-0.45, 0.45]
-    wy, wz = np.meshgrid(np.arange(-1.5, 1.5, 0.05), np.arange(0.0, 1.1, 0.05))
-    keep = np.abs(wy.ravel()) > 0.45
-    wall = np.stack([np.zeros(keep.sum()), wy.ravel()[keep], wz.ravel()[keep]], 1)
-    return np.concatenate([floor, wall]).astype(np.float32)
-
-
-START = np.array([-2.0, -0.5, 0.9, 0.0, 0.0, 0.0, 1.0])
 
 
 # --- the 2D belief -----------------------------------------------------------------------------
@@ -120,40 +94,18 @@ def test_footprint_mass_matches_loops():
 
 
 # --- the floor and SampleTopoGraph ------------------------------------------------------------------
-def _dijkstra_ref(free, start, res):
-    S = free.shape[0]
-    dist = np.full(free.shape, np.inf)
-    dist[start] = 0.0
-    heap = [(0.0, start)]
-    while heap:
-        d, (i, j) = heapq.heappop(heap)
-        if d > dist[i, j]:
-            continue
-        for di, dj in itertools.product((-1, 0, 1), repeat=2):
-            a, c = i + di, j + dj
-            if (di, dj) == (0, 0) or not (0 <= a < S and 0 <= c < S) or not free[a, c]:
-                continue
-            if di and dj and not (free[i + di, j] and free[i, j + dj]):
-                continue
-            nd = d + res * (np.sqrt(2) if di and dj else 1.0)
-            if nd < dist[a, c] - 1e-12:
-                dist[a, c] = nd
-                heapq.heappush(heap, (nd, (a, c)))
-    return dist
-
-
 def test_floor_paths_match_a_reference_dijkstra():
     rng = np.random.default_rng(5)
     free = rng.random((12, 12)) > 0.25
     free[0, 0] = True
     reach, d = reachable_from(free, np.array([0, 0]), 0.3)
-    ref = _dijkstra_ref(free, (0, 0), 0.3)
+    ref = floor_dijkstra(free, (0, 0), 0.3)
     assert np.allclose(np.where(np.isfinite(ref), ref, -1), np.where(np.isfinite(d), d, -1))
     assert np.array_equal(reach, np.isfinite(ref))
 
 
 def test_free_floor_blocks_the_base_band_grown_by_the_radius():
-    level = GlobalLevel(_cfg(base_radius=0.3), _cloud())
+    level = GlobalLevel(hier_config(base_radius=0.3), wall_cloud())
     free = level.free_floor()
     ij, _ = level.column_of(np.array([[0.0, 1.0, 0.5], [0.0, 0.0, 0.5], [-1.5, 0.0, 0.5], [0.2, 1.0, 0.5], [0.5, 1.0, 0.5]]))
     assert not free[tuple(ij[0])]  # the wall
@@ -164,7 +116,7 @@ def test_free_floor_blocks_the_base_band_grown_by_the_radius():
 
 
 def test_sample_topo_graph_guarantees():
-    level = GlobalLevel(_cfg(), _cloud())
+    level = GlobalLevel(hier_config(), wall_cloud())
     free = level.free_floor()
     probs = [b.p for b in level.beliefs.values()]
     robot = level.column_of(START[None, :3])[0][0]
@@ -211,7 +163,7 @@ def _certain(S, i, j):
 
 @pytest.mark.parametrize("planner", [GlobalPOUCT, GlobalGreedy])
 def test_global_planners_go_to_the_target_stay_then_find(planner):
-    cfg = _cfg(num_sims=400).hierarchical
+    cfg = hier_config(num_sims=400).hierarchical
     pl = planner(cfg, 0.95, np.random.default_rng(0))
     prob = _tiny_problem()
     probs = [_certain(8, 1, 6)]  # inside place 1's local region only
@@ -251,7 +203,7 @@ def test_config_validation_of_hierarchical_keys():
 
 
 def test_agent_phases_stay_builds_one_local_agent_with_the_2d_prior():
-    agent = HierarchicalAgent(_cfg(), _cloud(), START)
+    agent = HierarchicalAgent(hier_config(), wall_cloud(), START)
     with pytest.raises(PlannerNotSetError):
         agent.plan()
     agent.set_planner(PlannerConfig(num_sims=40))
@@ -264,7 +216,7 @@ def test_agent_phases_stay_builds_one_local_agent_with_the_2d_prior():
             assert agent.phase == "awaiting_region"
             assert np.allclose(planned.size_m[:2], agent.local_side)
             two_d = {oid: agent.beliefs[oid].p.copy() for oid in agent.object_ids}
-            agent.update_region(_cloud())
+            agent.update_region(wall_cloud())
             assert agent.phase == "local" and agent.local is not None
             # the local prior keeps each column's 2D mass: local mass of a column = its 2D share
             loc = agent.local
@@ -291,12 +243,12 @@ def test_agent_phases_stay_builds_one_local_agent_with_the_2d_prior():
 
 
 def test_an_occupancy_prior_starts_the_2d_belief_uniform_and_the_local_prior_on_surfaces():
-    cfg = _cfg()
+    cfg = hier_config()
     data = cfg.model_dump()
     data["objects"] = [{**o, "prior": {"type": "occupancy"}} for o in data["objects"]]
     from genmos.config import AgentConfig
 
-    agent = HierarchicalAgent(AgentConfig.model_validate(data), _cloud(), START)
+    agent = HierarchicalAgent(AgentConfig.model_validate(data), wall_cloud(), START)
     for b in agent.beliefs.values():  # the wall's columns (x = 0) gain nothing from the wall's height
         assert np.allclose(b.p[b.mask], 1.0 / b.mask.sum()) and not b.p[~b.mask].any()
     agent.set_planner(PlannerConfig(num_sims=40))
@@ -312,7 +264,7 @@ def test_an_occupancy_prior_starts_the_2d_belief_uniform_and_the_local_prior_on_
 
 
 def test_agent_update_rejects_bad_input_unchanged():
-    agent = HierarchicalAgent(_cfg(), _cloud(), START)
+    agent = HierarchicalAgent(hier_config(), wall_cloud(), START)
     agent.set_planner(PlannerConfig(num_sims=40))
     before = {oid: b.p.copy() for oid, b in agent.beliefs.items()}
     with pytest.raises(UnknownObjectError):
@@ -328,7 +280,7 @@ def test_agent_update_rejects_bad_input_unchanged():
 
 
 def test_a_detection_lowers_nothing_and_raises_the_column_then_global_find():
-    agent = HierarchicalAgent(_cfg(), _cloud(), START)
+    agent = HierarchicalAgent(hier_config(), wall_cloud(), START)
     agent.set_planner(PlannerConfig(num_sims=40))
     target = np.array([-1.2, -0.5, 0.5])
     det = Detection("a", 1.0, target, np.array([0, 0, 0, 1.0]), np.array([0.1, 0.1, 0.1]))

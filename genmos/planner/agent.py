@@ -274,18 +274,6 @@ class SearchAgent(AgentSurface):
         """OctreeBeliefs in object order (only the unfound ones with ``unfound_only``)."""
         return [self.beliefs[oid] for oid in self._ids if not (unfound_only and oid in self._found)]
 
-    def _union_mask(self) -> np.ndarray:
-        """(S^3,) bool: the flat cells some graph node sees (cached per SearchProblem)."""
-        cache = self.problem.__dict__
-        m = cache.get("_union_mask")
-        if m is None:
-            S = self.region.octree_size
-            m = np.zeros(S**3, dtype=bool)
-            for v in self.problem.visibility:
-                m |= np.frombuffer(v, dtype=np.uint8).astype(bool)
-            cache["_union_mask"] = m
-        return m
-
     # --- region / planner ----------------------------------------------------
     def update_region(self, cloud_world) -> int:
         """Merge a later cloud into the occupancy; returns the number of points inside G*."""
@@ -408,11 +396,14 @@ class SearchAgent(AgentSurface):
                 np.frombuffer(v, dtype=np.uint8)[self._proven[key]] = 1
         return v
 
+    def _node_at(self, position_world) -> int | None:
+        """The graph node a camera at ``position_world`` is at (within max(res, sep / 2)), or None."""
+        return self.graph.nearest_node(position_world, max(self.region.res, 0.5 * self.config.view_graph.sep))
+
     def _prove_visible(self, flat_cells: np.ndarray) -> None:
         """Mark ``flat_cells`` (labeled by a detection at the current pose) visible from the graph
         node the robot is at, in the cached visibility the planning model reads."""
-        tol = max(self.region.res, 0.5 * self.config.view_graph.sep)
-        node = self.graph.nearest_node(self._pose[:3], tol)
+        node = self._node_at(self._pose[:3])
         if node is None:
             return
         pos = self.graph.positions_world[node]
@@ -428,7 +419,6 @@ class SearchAgent(AgentSurface):
                 self.problem.__dict__.pop("_node_geom", None)
                 self.problem.__dict__.pop("_node_rel", None)
                 self.problem.__dict__.pop("_union_keys", None)
-                self.problem.__dict__.pop("_union_mask", None)
 
     def _see_proven(self, pose: np.ndarray, obs: dict) -> None:
         """Make the observation from ``pose`` agree with the planning model: cells an earlier
@@ -440,8 +430,7 @@ class SearchAgent(AgentSurface):
         that every view from that node was credited with and no look could lower."""
         if not self._proven:
             return
-        tol = max(self.region.res, 0.5 * self.config.view_graph.sep)
-        node = self.graph.nearest_node(pose[:3], tol)
+        node = self._node_at(pose[:3])
         if node is None:
             return
         proven = self._proven.get(self._position_key(self.graph.positions_world[node]))
@@ -461,8 +450,7 @@ class SearchAgent(AgentSurface):
     def prepare_planning(self) -> None:
         """Resample the graph if needed, locate the robot on it, build the SearchProblem."""
         g = self.graph
-        tol = max(self.region.res, 0.5 * self.config.view_graph.sep)  # a robot near a node is at it
-        node = g.nearest_node(self._pose[:3], tol)
+        node = self._node_at(self._pose[:3])  # a robot near a node is at it
         resample = node is None
         if not resample and self.occupancy.version != self._graph_version:
             free = self.occupancy.is_free(g.positions_world)
@@ -553,7 +541,10 @@ class SearchAgent(AgentSurface):
         cache = self.problem.__dict__
         if "_union_keys" not in cache:
             S = self.region.octree_size
-            cache["_union_keys"] = np.stack(np.unravel_index(np.flatnonzero(self._union_mask()), (S, S, S)), axis=1)
+            union = np.zeros(S**3, dtype=bool)
+            for v in self.problem.visibility:
+                union |= np.frombuffer(v, dtype=np.uint8).astype(bool)
+            cache["_union_keys"] = np.stack(np.unravel_index(np.flatnonzero(union), (S, S, S)), axis=1)
         keys = cache["_union_keys"]
         return float(sum(b.prob(keys).sum() for b in beliefs) / len(beliefs)) if keys.shape[0] else 0.0
 
@@ -570,10 +561,9 @@ class SearchAgent(AgentSurface):
         self.problem.root_detected = self.last_detected & ~self.found_mask
         self.problem.root_node = self.robot_node
         self.problem.root_find_blocked = self._last_find_failed
-        here = self.robot_view.matrix()
+        here = self.robot_view
         self.problem.root_still = frozenset(
-            k for k, v in enumerate(self.problem.views[self.robot_node])
-            if np.arccos(np.clip(0.5 * (np.trace(here.T @ v.matrix()) - 1.0), -1.0, 1.0)) < _STILL_RAD)
+            k for k, v in enumerate(self.problem.views[self.robot_node]) if here.rotation_to(v) < _STILL_RAD)
         self.problem.find_needs_detection = (self._planner_config or PlannerConfig()).find_needs_detection
         action = self.planner.plan(self, cancel)
         stats = dict(self.planner.last_stats)
